@@ -1,0 +1,48 @@
+"""The exception hierarchy of hsslam.
+
+Every error that bad input can cause derives from :class:`HSSLAMError`; the command line
+turns one into a single line on stderr and a non-zero exit status. Messages name the file,
+the field and the offending value wherever there is one.
+"""
+
+from __future__ import annotations
+
+
+class HSSLAMError(Exception):
+    """Base class of all errors raised by hsslam for bad input or impossible requests."""
+
+
+class MapError(HSSLAMError):
+    """A map file (``map.yaml`` and its image) is missing, malformed or unusable."""
+
+
+class WorldError(HSSLAMError):
+    """A world cannot be generated or used (bad generator options, no free space, ...)."""
+
+
+class GVGError(HSSLAMError):
+    """The Generalized Voronoi Graph cannot be extracted or is unusable (empty, disconnected)."""
+
+
+class RobotError(HSSLAMError):
+    """Invalid robot parameters or an impossible command to the simulator."""
+
+
+class LogError(HSSLAMError):
+    """A run log is corrupt, truncated, of an unsupported schema version or of another world."""
+
+
+class LogTruncatedError(LogError):
+    """A run log ends in the middle of a record; the complete records before it were read."""
+
+
+class BackendError(HSSLAMError):
+    """Invalid input to the pose graph (bad covariance, unknown node, NaN motion, ...)."""
+
+
+class CalibrationError(HSSLAMError):
+    """The odometry calibration cannot run on the given data."""
+
+
+class ConfigError(HSSLAMError):
+    """An invalid configuration value or configuration file."""
