@@ -1,0 +1,300 @@
+"""Tests of the hyper-symmetric world generator (hsslam.world.hse)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
+from scipy.spatial.distance import pdist
+
+from hsslam.errors import WorldError
+from hsslam.world import FREE, OCCUPIED, HSELayout, OccupancyGrid, hse, hse_layout, render_hse
+
+SMALL = {"size_m": 800.0, "nodes": 30}
+
+
+@pytest.fixture(scope="module")
+def default_world() -> tuple[HSELayout, OccupancyGrid]:
+    return hse_layout(), hse()
+
+
+def _cell(layout: HSELayout, x: float, y: float) -> tuple[int, int]:
+    """(row, col) of the cell holding world point (x, y) (origin 0, row 0 = lowest y)."""
+    return int(y // layout.resolution), int(x // layout.resolution)
+
+
+def _centre_line_clearance(layout: HSELayout, grid: OccupancyGrid) -> np.ndarray:
+    """Distance (metres) to the nearest occupied cell at cells on the centre lines of all
+    open street segments and of all alleys, but for the street width around the ring road's
+    four bends (where the centre lines cut the rounded corner)."""
+    edt = ndimage.distance_transform_edt(grid.free) * layout.resolution
+    res, sw = layout.resolution, layout.street_width
+    kx, ky = layout.lattice
+    values = []
+    for j, i in zip(*np.nonzero(layout.h_present), strict=True):
+        x0 = layout.xs[i] + (sw if i == 0 and j in (0, ky - 1) else 0.0)
+        x1 = layout.xs[i + 1] - (sw if i + 1 == kx - 1 and j in (0, ky - 1) else 0.0)
+        cols = np.arange(int(x0 // res), int(x1 // res) + 1)
+        values.append(edt[int(layout.ys[j] // res), cols])
+    for i, j in zip(*np.nonzero(layout.v_present), strict=True):
+        y0 = layout.ys[j] + (sw if j == 0 and i in (0, kx - 1) else 0.0)
+        y1 = layout.ys[j + 1] - (sw if j + 1 == ky - 1 and i in (0, kx - 1) else 0.0)
+        rows = np.arange(int(y0 // res), int(y1 // res) + 1)
+        values.append(edt[rows, int(layout.xs[i] // res)])
+    for a in layout.alleys:
+        street = layout.xs[a.street] if a.vertical else layout.ys[a.street]
+        lo, hi = sorted((street, a.end))
+        cross = np.arange(int(lo // res), int(hi // res) + 1)
+        along = int(a.along // res)
+        values.append(edt[along, cross] if a.vertical else edt[cross, along])
+    return np.concatenate(values)
+
+
+def _blocks(layout: HSELayout, grid: OccupancyGrid) -> tuple[np.ndarray, int]:
+    """Labels of the occupied regions other than the outer wall, and their number."""
+    labels, count = ndimage.label(grid.occupied)
+    outer = labels[0, 0]
+    sizes = np.bincount(labels.ravel(), minlength=count + 1)
+    keep = np.ones(count + 1, dtype=bool)
+    keep[[0, outer]] = False
+    return sizes[keep], int(keep.sum())
+
+
+# --- determinism ------------------------------------------------------------------------
+
+
+def test_same_seed_gives_identical_grid(default_world: tuple[HSELayout, OccupancyGrid]) -> None:
+    _, grid = default_world
+    again = hse()
+    assert again.cells.dtype == np.int8
+    assert np.array_equal(again.cells, grid.cells)
+    assert again == grid
+    small = [hse(**SMALL, seed=7).cells for _ in range(2)]
+    assert np.array_equal(small[0], small[1])
+
+
+def test_different_seeds_differ() -> None:
+    a, b = (hse(**SMALL, seed=s) for s in (0, 1))
+    differ = int((a.cells != b.cells).sum())
+    # at least the roughness of many walls differs, i.e. thousands of cells at 2 m
+    assert differ > 1000
+    la, lb = (hse_layout(**SMALL, seed=s) for s in (0, 1))
+    assert not (
+        np.array_equal(la.h_present, lb.h_present)
+        and np.array_equal(la.v_present, lb.v_present)
+        and la.alleys == lb.alleys
+    )
+
+
+def test_layout_matches_render() -> None:
+    layout = hse_layout(**SMALL, seed=3)
+    assert render_hse(layout) == hse(**SMALL, seed=3)
+
+
+# --- option validation ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"size_m": 0.0}, r"'size_m' must be > 0, got 0\.0"),
+        ({"size_m": -5.0}, r"'size_m' must be > 0, got -5\.0"),
+        ({"size_m": float("nan")}, r"'size_m' must be finite, got nan"),
+        ({"size_m": float("inf")}, r"'size_m' must be finite, got inf"),
+        ({"size_m": "big"}, r"'size_m' must be a number, got 'big'"),
+        ({"nodes": 3}, r"'nodes' must be >= 4, got 3"),
+        ({"nodes": 2.5}, r"'nodes' must be an integer, got 2\.5"),
+        ({"nodes": True}, r"'nodes' must be an integer, got True"),
+        ({"seed": -1}, r"'seed' must be >= 0, got -1"),
+        ({"resolution": 0.0}, r"'resolution' must be > 0, got 0\.0"),
+        ({"resolution": float("nan")}, r"'resolution' must be finite, got nan"),
+        ({"resolution": 5.0}, r"'resolution'=5\.0 gives streets 4\.8 cells wide"),
+        ({"street_width": float("nan")}, r"'street_width' must be finite, got nan"),
+        ({"roughness": -1.0}, r"'roughness' must be in \[0, street_width=24\.0\], got -1\.0"),
+        ({"roughness": 30.0}, r"'roughness' must be in \[0, street_width=24\.0\], got 30\.0"),
+        ({"roughness_scale": 0.0}, r"'roughness_scale' must be > 0, got 0\.0"),
+        ({"merge_fraction": 0.7}, r"'merge_fraction' must be in \[0, 0\.5\], got 0\.7"),
+        ({"merge2x2_fraction": -0.1}, r"'merge2x2_fraction' must be in \[0, 0\.25\]"),
+        ({"dead_end_fraction": float("nan")}, r"'dead_end_fraction' must be finite, got nan"),
+        ({"pitch_m": 0.0}, r"'pitch_m' must be > 0, got 0\.0"),
+        ({"size_m": 300.0}, r"'size_m'=300\.0 is too small for a 15 x 15 street lattice"),
+        ({"size_m": 1e6}, r"'size_m'=1000000\.0 at resolution 2\.0 gives 500000 cells"),
+    ],
+)
+def test_bad_options_raise_one_line_world_error(kwargs: dict, match: str) -> None:
+    with pytest.raises(WorldError, match=match) as info:
+        hse(**kwargs)
+    assert "\n" not in str(info.value)
+    assert str(info.value).startswith("hse: option '")
+    with pytest.raises(WorldError, match=match):
+        hse_layout(**kwargs)
+
+
+# --- the default world -------------------------------------------------------------------
+
+
+def test_default_layout_numbers(default_world: tuple[HSELayout, OccupancyGrid]) -> None:
+    layout, grid = default_world
+    assert grid.shape == layout.shape == (1850, 1850)
+    assert grid.resolution == 2.0
+    assert grid.origin == (0.0, 0.0, 0.0)
+    assert abs(layout.expected_meet_nodes - 240) <= 24
+    assert layout.expected_meet_nodes == len(layout.meet_xy)
+    assert layout.expected_boundary_nodes == len(layout.boundary_xy) >= 5
+    kx, ky = layout.lattice
+    assert abs(kx - ky) <= 1
+    span = 3700.0 - 2 * layout.wall - 24.0
+    assert layout.pitch[0] == pytest.approx(span / (kx - 1), rel=1e-12)
+    assert layout.pitch[1] == pytest.approx(span / (ky - 1), rel=1e-12)
+    assert min(layout.block) > 4 * layout.street_width
+    # merged blocks: fewer faces than blocks, and some 2x2 merges
+    assert layout.expected_faces < (kx - 1) * (ky - 1)
+    assert layout.removed_intersections >= 1
+    assert layout.merged_segments > 4 * layout.removed_intersections
+
+
+def test_free_space_is_one_region_inside_a_solid_wall(
+    default_world: tuple[HSELayout, OccupancyGrid],
+) -> None:
+    layout, grid = default_world
+    _, count = ndimage.label(grid.free)
+    assert count == 1
+    # the outer wall: at least wall - roughness metres of solid rock on every side
+    solid = int((layout.wall - layout.roughness) // layout.resolution)
+    assert solid >= 4
+    for edge in (grid.cells[:solid], grid.cells[-solid:], grid.cells[:, :solid]):
+        assert np.all(edge == OCCUPIED)
+    assert np.all(grid.cells[:, -solid:] == OCCUPIED)
+    assert set(np.unique(grid.cells).tolist()) == {FREE, OCCUPIED}
+    # streets are a minority of a city grid
+    assert 0.1 < grid.free.mean() < 0.35
+
+
+def test_expected_nodes_lie_in_free_space(default_world: tuple[HSELayout, OccupancyGrid]) -> None:
+    layout, grid = default_world
+    for xy in np.concatenate([layout.meet_xy, layout.boundary_xy]):
+        assert grid.free[_cell(layout, *xy)]
+    # removed intersections are rock
+    j, i = np.nonzero(layout.degree == 0)
+    for x, y in zip(layout.xs[i], layout.ys[j], strict=True):
+        assert not grid.free[_cell(layout, x, y)]
+
+
+def test_dead_ends_are_closed(default_world: tuple[HSELayout, OccupancyGrid]) -> None:
+    layout, grid = default_world
+    hw = layout.street_width / 2
+    for a in layout.alleys:
+        street = layout.xs[a.street] if a.vertical else layout.ys[a.street]
+        sign = math.copysign(1.0, a.end - street)
+        inside = a.end + sign * (hw - 2 * layout.resolution)
+        beyond = a.end + sign * (hw + 2 * layout.resolution)
+        for cross, free in ((a.end, True), (inside, True), (beyond, False)):
+            xy = (cross, a.along) if a.vertical else (a.along, cross)
+            assert bool(grid.free[_cell(layout, *xy)]) is free
+
+
+def test_merged_blocks_make_faces_of_several_sizes(
+    default_world: tuple[HSELayout, OccupancyGrid],
+) -> None:
+    layout, grid = default_world
+    sizes, count = _blocks(layout, grid)
+    assert count == layout.expected_faces
+    bx, by = layout.block
+    one_block = bx * by / layout.resolution**2
+    ratio = sizes / one_block
+    assert np.sum(ratio > 1.7) >= 3  # merged pairs and 2x2 merges
+    assert np.sum((ratio > 0.9) & (ratio < 1.2)) > 100  # most blocks are single
+
+
+def test_walls_are_rough_but_streets_keep_their_width(
+    default_world: tuple[HSELayout, OccupancyGrid],
+) -> None:
+    layout, grid = default_world
+    clearance = _centre_line_clearance(layout, grid)
+    hw, res = layout.street_width / 2, layout.resolution
+    assert clearance.min() >= hw - res / 2
+    assert np.median(clearance) <= hw + layout.roughness
+    spread = _wall_spread(layout, grid)
+    # walls recede by up to 'roughness' (2 cells): block edges are not straight
+    assert np.mean(spread >= 1) > 0.95
+    assert np.mean(spread >= 2) > 0.3
+    assert spread.max() <= math.ceil(layout.roughness / res) + 1
+
+
+def _wall_spread(layout: HSELayout, grid: OccupancyGrid) -> np.ndarray:
+    """Per open horizontal segment without an alley, the range (cells) of the upper wall's
+    row along the middle half of the segment."""
+    res = layout.resolution
+    with_alley = {(a.street, a.segment) for a in layout.alleys if not a.vertical}
+    spreads = []
+    for j, i in zip(*np.nonzero(layout.h_present), strict=True):
+        if (j, i) in with_alley:
+            continue
+        x0, x1 = layout.xs[i], layout.xs[i + 1]
+        cols = np.arange(int((0.75 * x0 + 0.25 * x1) // res), int((0.25 * x0 + 0.75 * x1) // res))
+        r0 = int(layout.ys[j] // res)
+        column = grid.free[r0 : r0 + int(layout.street_width / res) + 4, cols]
+        wall_row = np.argmin(column, axis=0)  # first occupied cell above the centre line
+        spreads.append(np.ptp(wall_row))
+    return np.array(spreads)
+
+
+def test_zero_roughness_gives_straight_walls() -> None:
+    layout = hse_layout(**SMALL, roughness=0.0)
+    grid = render_hse(layout)
+    assert np.all(_wall_spread(layout, grid) == 0)
+    assert _centre_line_clearance(layout, grid).min() >= layout.street_width / 2 - 1.0
+
+
+def test_pitch_option_sets_the_lattice() -> None:
+    layout = hse_layout(size_m=2000.0, pitch_m=250.0)
+    kx, ky = layout.lattice
+    assert kx == ky == 9
+    assert layout.pitch[0] == pytest.approx(250.0, rel=0.03)
+
+
+# --- property tests over small worlds ---------------------------------------------------
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    size_m=st.floats(400.0, 1200.0),
+    nodes=st.integers(4, 40),
+    seed=st.integers(0, 2**32 - 1),
+    resolution=st.sampled_from([1.0, 2.0, 4.0]),
+)
+def test_small_worlds_stay_connected_with_full_width_streets(
+    size_m: float, nodes: int, seed: int, resolution: float
+) -> None:
+    try:
+        layout = hse_layout(size_m, nodes, seed, resolution)
+    except WorldError as exc:
+        # only a lattice too dense for the world may be refused
+        assert "too small" in str(exc)
+        assert size_m / math.sqrt(nodes) < 150
+        return
+    grid = render_hse(layout)
+    _, count = ndimage.label(grid.free)
+    assert count == 1
+    assert not grid.free[[0, -1], :].any() and not grid.free[:, [0, -1]].any()
+    assert _centre_line_clearance(layout, grid).min() >= layout.street_width / 2 - resolution / 2
+    points = np.concatenate([layout.meet_xy, layout.boundary_xy])
+    if len(points) > 1:
+        assert pdist(points).min() >= layout.street_width
+    assert np.all(layout.degree[layout.degree > 0] >= 2)
+    assert _blocks(layout, grid)[1] == layout.expected_faces
+
+
+@settings(max_examples=200, deadline=None)
+@given(nodes=st.integers(4, 600), seed=st.integers(0, 1000))
+def test_layout_meet_count_tracks_request(nodes: int, seed: int) -> None:
+    layout = hse_layout(size_m=8000.0, nodes=nodes, seed=seed)
+    assert abs(layout.expected_meet_nodes - nodes) <= max(3, 0.1 * nodes)
+    # every kept intersection but the four ring bends is a meet node
+    deg = layout.degree
+    assert int((deg == 2).sum()) == 4
+    assert int((deg == 1).sum()) == 0
