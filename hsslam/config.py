@@ -1,0 +1,124 @@
+"""Configuration of the SLAM pipeline (pydantic), loadable from YAML.
+
+Derived defaults (the angle tolerance from the sensor's angular noise) are filled in one place,
+:meth:`SLAMConfig.resolved`, and the configuration actually used is written next to every
+result (``config.yaml``).
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from hsslam.errors import ConfigError
+
+
+class Strategy(StrEnum):
+    """Exploration strategy: breadth-first per node (the paper's RNNA) or depth-first."""
+
+    RNNA = "rnna"
+    DFS = "dfs"
+
+
+class SLAMConfig(BaseModel):
+    """Settings of :class:`hsslam.slam.HSSLAM`.
+
+    Attributes
+    ----------
+    strategy
+        ``rnna`` (the paper's robust node navigation) or ``dfs`` (its depth-first baseline).
+    gamma_o
+        Odometry-probability threshold: a candidate passes when the chi-square p-value (3 degrees
+        of freedom) of its Mahalanobis distance exceeds it.
+    gamma_s
+        Scan-probability threshold.
+    angle_tolerance
+        Largest edge-angle residual (radians) of the deterministic test; ``None`` derives it as
+        ``angle_sigmas * sqrt(2) * sensor angle noise``.
+    angle_sigmas
+        Sigmas of angular noise allowed by the derived tolerance.
+    scan_test
+        Whether to run the scan layer at all.
+    calibration
+        Re-calibrate odometry with the PC-method when RNNA completes a longer round trip.
+    calibration_min_round_trips
+        Round trips needed before the first calibration.
+    closure_chi2
+        Undo a closure when the normalised chi-square of the graph after it exceeds this.
+    defer_ambiguous
+        Keep a provisional node for an ambiguous arrival and decide when later evidence separates
+        the hypotheses (otherwise an ambiguous arrival becomes a new node and is counted).
+    defer_ratio
+        Likelihood ratio at which a deferred decision is taken.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
+
+    strategy: Strategy = Strategy.RNNA
+    gamma_o: float = Field(0.001, gt=0.0, lt=1.0)
+    gamma_s: float = Field(0.001, ge=0.0, lt=1.0)
+    angle_tolerance: float | None = Field(None, gt=0.0, lt=3.2)
+    angle_sigmas: float = Field(4.0, gt=0.0)
+    scan_test: bool = True
+    calibration: bool = True
+    calibration_min_round_trips: int = Field(3, ge=1)
+    closure_chi2: float = Field(5.0, gt=0.0)
+    defer_ambiguous: bool = True
+    defer_ratio: float = Field(100.0, gt=1.0)
+
+    @field_validator("gamma_o", "gamma_s", "angle_tolerance", "angle_sigmas", "closure_chi2")
+    @classmethod
+    def _finite(cls, value: float | None) -> float | None:
+        if value is not None and value != value:  # NaN
+            raise ValueError("must be a finite number")
+        return value
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> SLAMConfig:
+        """Load from a YAML file (safe loader); unknown keys and bad values raise
+        :class:`ConfigError` naming the file, the field and the value."""
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"{path}: config file not found")
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, source: str = "config") -> SLAMConfig:
+        """Validate a plain mapping; errors name ``source``, the field and the value."""
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            field = ".".join(str(p) for p in err["loc"]) or "?"
+            value = err.get("input")
+            raise ConfigError(
+                f"{source}: field '{field}': {err['msg'].lower()} (got {value!r})"
+            ) from None
+
+    def with_overrides(self, **overrides: Any) -> SLAMConfig:
+        """A copy with some fields changed, validated."""
+        data = self.model_dump()
+        data.update({k: v for k, v in overrides.items() if v is not None})
+        return SLAMConfig.from_dict(data)
+
+    def to_yaml(self, path: str | Path) -> Path:
+        """Write the configuration (plain YAML)."""
+        path = Path(path)
+        path.write_text(yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False))
+        return path
+
+    def resolved_angle_tolerance(self, sensor_angle_sigma: float) -> float:
+        """The deterministic test's angle tolerance (radians) for a sensor's angular noise."""
+        if self.angle_tolerance is not None:
+            return self.angle_tolerance
+        return max(self.angle_sigmas * 2**0.5 * sensor_angle_sigma, 1e-3)

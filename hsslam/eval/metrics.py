@@ -1,0 +1,161 @@
+"""Metrics of a SLAM run against ground truth.
+
+Only this module (and the sweep code) reads ground truth. An *arrival* is what the SLAM did
+when the robot reached a node; the ones through an unexplored edge are data associations:
+
+- ``correct``: a match to the map node that is the true node, or a new node for a true node
+  not mapped before;
+- ``false_match``: a match to a map node that is another true node;
+- ``missed_match``: a new node for a true node that was already mapped;
+- ``ambiguous``: left undecided (several hypotheses passed and no deferred decision was taken).
+
+A map node *is* the true node of the arrival that created it (or the start node for map node
+0). ``success_rate`` is ``correct / associations``.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hsslam.gvg.graph import GVG
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """One arrival at a node, as the SLAM decided it.
+
+    ``outcome`` is ``new``, ``match``, ``known`` (a move along a known edge) or ``ambiguous``;
+    ``map_node`` is the map node the robot was put at, after any deferred decision;
+    ``candidates`` how many hypotheses passed each MLDA layer."""
+
+    step: int
+    through_unexplored: bool
+    outcome: str
+    map_node: int
+    candidates: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class AssociationCounts:
+    """Counts of association outcomes."""
+
+    correct: int = 0
+    false_match: int = 0
+    missed_match: int = 0
+    ambiguous: int = 0
+
+    @property
+    def total(self) -> int:
+        """All associations counted."""
+        return self.correct + self.false_match + self.missed_match + self.ambiguous
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """The figures of one run."""
+
+    associations: AssociationCounts
+    success_rate: float
+    map_correct: bool
+    node_ate_m: float
+    true_nodes_of_arrivals: list[int]
+    outcomes: list[str]
+
+
+def classify_associations(
+    arrivals: list[Arrival], true_nodes: list[int], start_true_node: int
+) -> tuple[AssociationCounts, list[str], dict[int, int]]:
+    """Judge each association against the true node of its arrival.
+
+    Parameters
+    ----------
+    arrivals
+        The SLAM's arrivals in order (all of them; known moves are not counted).
+    true_nodes
+        The GVG node of each arrival (from the traversal truth).
+    start_true_node
+        The GVG node where the run starts (map node 0).
+
+    Returns
+    -------
+    counts, per-arrival verdicts (``correct``, ``false_match``, ``missed_match``,
+    ``ambiguous`` or ``known``), and the map node -> true node correspondence.
+    """
+    corr: dict[int, int] = {0: start_true_node}
+    mapped_true: set[int] = {start_true_node}
+    tally: Counter[str] = Counter()
+    verdicts: list[str] = []
+    for arrival, truth in zip(arrivals, true_nodes, strict=True):
+        if not arrival.through_unexplored:
+            corr.setdefault(arrival.map_node, truth)
+            verdicts.append("known")
+            continue
+        if arrival.outcome == "ambiguous":
+            verdict = "ambiguous"
+            corr.setdefault(arrival.map_node, truth)
+        elif arrival.map_node not in corr:
+            # A node created by this arrival.
+            verdict = "missed_match" if truth in mapped_true else "correct"
+            corr[arrival.map_node] = truth
+        else:
+            verdict = "correct" if corr[arrival.map_node] == truth else "false_match"
+        mapped_true.add(truth)
+        tally[verdict] += 1
+        verdicts.append(verdict)
+    counts = AssociationCounts(
+        tally["correct"], tally["false_match"], tally["missed_match"], tally["ambiguous"]
+    )
+    return counts, verdicts, corr
+
+
+def map_equals_gvg(
+    map_edges: list[tuple[int, int]], corr: dict[int, int], gvg: GVG, all_closed: bool
+) -> bool:
+    """Whether the topological map equals the GVG under ``corr`` (map node -> GVG node): a
+    bijection onto all GVG nodes, the same multiset of edges (loops and parallel edges
+    included), and no node left open."""
+    if not all_closed or len(corr) != len(gvg) or set(corr.values()) != set(gvg.node_ids):
+        return False
+    mapped = Counter(tuple(sorted((corr[a], corr[b]))) for a, b in map_edges)
+    truth = Counter(tuple(sorted((e.u, e.v))) for e in gvg.edges)
+    return mapped == truth
+
+
+def se2_alignment_rmse(estimated: np.ndarray, truth: np.ndarray) -> float:
+    """RMSE (metres) of 2-D points after the best rigid (rotation + translation) alignment of
+    ``estimated`` onto ``truth`` (Umeyama without scale)."""
+    estimated = np.asarray(estimated, dtype=float)
+    truth = np.asarray(truth, dtype=float)
+    if len(estimated) == 0:
+        return float("nan")
+    mu_e, mu_t = estimated.mean(axis=0), truth.mean(axis=0)
+    a, b = estimated - mu_e, truth - mu_t
+    u, _, vt = np.linalg.svd(a.T @ b)
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    rot = (u @ np.diag([1.0, d]) @ vt).T
+    aligned = a @ rot.T + mu_t
+    return float(np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1))))
+
+
+def evaluate_run(
+    arrivals: list[Arrival],
+    true_nodes: list[int],
+    start_true_node: int,
+    map_edges: list[tuple[int, int]],
+    all_closed: bool,
+    estimates: dict[int, np.ndarray],
+    gvg: GVG,
+) -> RunMetrics:
+    """All association and map metrics of a run (see the module docstring)."""
+    counts, verdicts, corr = classify_associations(arrivals, true_nodes, start_true_node)
+    success = counts.correct / counts.total if counts.total else 1.0
+    correct_map = map_equals_gvg(map_edges, corr, gvg, all_closed)
+    ids = [m for m in sorted(estimates) if m in corr]
+    est = np.array([estimates[m][:2] for m in ids]).reshape(-1, 2)
+    tru = np.array([gvg.node(corr[m]).xy for m in ids]).reshape(-1, 2)
+    return RunMetrics(
+        counts, success, correct_map, se2_alignment_rmse(est, tru), list(true_nodes), verdicts
+    )

@@ -1,0 +1,111 @@
+"""Run metrics: association verdicts, map equality, SE(2)-aligned error."""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hsslam.eval.metrics import (
+    Arrival,
+    classify_associations,
+    evaluate_run,
+    map_equals_gvg,
+    se2_alignment_rmse,
+)
+from hsslam.gvg.graph import GVG
+
+
+def triangle_gvg() -> GVG:
+    """Three meet nodes joined in a triangle, plus a parallel edge 0-1 (degree 3 everywhere
+    would need more; degree is irrelevant for these metrics)."""
+    g = nx.MultiGraph()
+    pts = {0: (0.0, 0.0), 1: (10.0, 0.0), 2: (0.0, 10.0)}
+    for n, xy in pts.items():
+        g.add_node(n, xy=np.array(xy), type="meet", clearance=1.0)
+    for u, v in ((0, 1), (1, 2), (2, 0), (0, 1)):
+        a, b = np.array(pts[u]), np.array(pts[v])
+        mid = (a + b) / 2 + (np.array([0.0, -2.0]) if g.number_of_edges(u, v) else 0.0)
+        g.add_edge(u, v, polyline=np.array([a, mid, b]), clearance=np.ones(3), start=u)
+    return GVG(g)
+
+
+def A(step, unexplored, outcome, node):
+    return Arrival(step, unexplored, outcome, node)
+
+
+def test_verdicts():
+    arrivals = [
+        A(0, True, "new", 1),  # true 1: new, correct
+        A(1, False, "known", 0),  # back at 0
+        A(2, True, "new", 2),  # true 2: correct
+        A(3, True, "match", 1),  # true 1: correct match
+        A(4, True, "new", 3),  # true 0 already mapped: missed match
+        A(5, True, "match", 2),  # true 1: false match (map node 2 is true 2)
+        A(6, True, "ambiguous", 2),
+    ]
+    truths = [1, 0, 2, 1, 0, 1, 2]
+    counts, verdicts, corr = classify_associations(arrivals, truths, start_true_node=0)
+    assert verdicts == [
+        "correct",
+        "known",
+        "correct",
+        "correct",
+        "missed_match",
+        "false_match",
+        "ambiguous",
+    ]
+    assert (counts.correct, counts.false_match, counts.missed_match, counts.ambiguous) == (
+        3,
+        1,
+        1,
+        1,
+    )
+    assert corr == {0: 0, 1: 1, 2: 2, 3: 0}
+
+
+def test_map_equality():
+    gvg = triangle_gvg()
+    corr = {0: 0, 1: 1, 2: 2}
+    edges = [(0, 1), (1, 2), (0, 2), (1, 0)]
+    assert map_equals_gvg(edges, corr, gvg, all_closed=True)
+    assert not map_equals_gvg(edges, corr, gvg, all_closed=False)
+    assert not map_equals_gvg(edges[:3], corr, gvg, all_closed=True)  # parallel edge lost
+    assert not map_equals_gvg(edges, {0: 0, 1: 1, 2: 2, 3: 0}, gvg, all_closed=True)
+
+
+@given(
+    theta=st.floats(-np.pi, np.pi),
+    tx=st.floats(-1e3, 1e3),
+    ty=st.floats(-1e3, 1e3),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_rigid_alignment_is_exact_for_rigid_motion(theta, tx, ty, seed):
+    pts = np.random.default_rng(seed).uniform(-100, 100, (12, 2))
+    c, s = np.cos(theta), np.sin(theta)
+    moved = pts @ np.array([[c, -s], [s, c]]).T + [tx, ty]
+    assert se2_alignment_rmse(moved, pts) < 1e-6
+
+
+def test_alignment_rmse_of_known_noise():
+    pts = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    # Opposite offsets along a symmetric pattern that no rigid motion can remove: 1 m each.
+    noisy = pts + np.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [-1.0, 0.0]])
+    assert se2_alignment_rmse(noisy, pts) == pytest.approx(1.0, abs=0.05)
+
+
+def test_evaluate_run_perfect():
+    gvg = triangle_gvg()
+    arrivals = [
+        A(0, True, "new", 1),
+        A(1, True, "new", 2),
+        A(2, True, "match", 0),
+        A(3, True, "match", 1),
+    ]
+    truths = [1, 2, 0, 1]
+    est = {m: gvg.node(m).xy + 5.0 for m in range(3)}
+    m = evaluate_run(arrivals, truths, 0, [(0, 1), (1, 2), (2, 0), (0, 1)], True, est, gvg)
+    assert m.success_rate == 1.0 and m.map_correct
+    assert m.node_ate_m == pytest.approx(0.0, abs=1e-9)
