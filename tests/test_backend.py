@@ -530,3 +530,47 @@ def test_write_g2o_accepts_str_path(tmp_path):
     g = _small_graph()
     g.write_g2o(str(tmp_path / "a.g2o"))
     assert Path(tmp_path / "a.g2o").read_text().count("EDGE_SE2") == 3
+
+
+class _FailingISAM2:
+    """A real iSAM2 that throws gtsam's indeterminate-system error past ``limit`` factors."""
+
+    limit = 0
+    real = gtsam.ISAM2
+
+    def __init__(self, params: gtsam.ISAM2Params, inner: gtsam.ISAM2 | None = None) -> None:
+        self._inner = inner if inner is not None else self.real(params)
+        self._count = 0 if inner is None else inner.getFactorsUnsafe().size()
+
+    def update(self, graph, values, remove=()):
+        if self._count + graph.size() > self.limit:
+            raise RuntimeError(
+                "\nIndeterminate linear system detected while working near variable\n"
+                "2 (Symbol: 2).\n"
+            )
+        self._count += graph.size()
+        return self._inner.update(graph, values, list(remove))
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+
+def test_indeterminate_with_qr_too_restores_graph_and_names_node(monkeypatch):
+    g = _small_graph()
+    g.update(3)
+    before = _snapshot(g)
+    marginal = g.marginal(2)
+    _FailingISAM2.limit = g.num_factors  # any new factor makes the system "indeterminate"
+    monkeypatch.setattr(gtsam, "ISAM2", _FailingISAM2)
+    g._isam = _FailingISAM2(None, inner=g._isam)
+    with pytest.raises(BackendError, match=r"indeterminate near node 2 .* graph left unchanged"):
+        g.add_between(1, 2, (1.0, 0.0, 0.0), ODO_COV)
+    monkeypatch.undo()
+    after = _snapshot(g)
+    assert after[0] == before[0] and after[2:] == before[2:]
+    # restored from iSAM2's linearisation point with one Gauss-Newton step: solver precision
+    _assert_poses_close(after[1], before[1], 1e-9)
+    np.testing.assert_allclose(g.marginal(2), marginal, rtol=1e-9)
+    assert g.factorization == "CHOLESKY"
+    assert g.add_between(1, 2, (1.0, 0.0, 0.0), ODO_COV) == 4  # the failed call's handle
+    assert g.num_factors == 5
