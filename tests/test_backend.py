@@ -574,3 +574,40 @@ def test_indeterminate_with_qr_too_restores_graph_and_names_node(monkeypatch):
     assert g.factorization == "CHOLESKY"
     assert g.add_between(1, 2, (1.0, 0.0, 0.0), ODO_COV) == 4  # the failed call's handle
     assert g.num_factors == 5
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(min_value=0, max_value=2**32 - 1),
+    tx=st.floats(min_value=-100.0, max_value=100.0),
+    ty=st.floats(min_value=-100.0, max_value=100.0),
+    tt=st.floats(min_value=-math.pi, max_value=math.pi),
+)
+def test_rigid_world_transform_moves_estimates_and_keeps_body_frame_quantities(seed, tx, ty, tt):
+    """Body-frame marginals and the gate do not depend on where the world frame is."""
+    rng = np.random.default_rng(seed)
+    start = gtsam.Pose2(*rng.uniform(-5.0, 5.0, size=3))
+    moved = gtsam.Pose2(tx, ty, tt).compose(start)
+    deltas = [gtsam.Pose2(*rng.uniform(-2.0, 2.0, size=3)) for _ in range(5)]
+    closure = gtsam.Pose2(*rng.uniform(-2.0, 2.0, size=3))
+    graphs = []
+    for first in (start, moved):
+        g = PoseGraph(EXACT)
+        g.add_first(0, first, PRIOR_COV)
+        for k, d in enumerate(deltas, start=1):
+            g.add_node(k, k - 1, d, ODO_COV)
+        g.add_between(0, 5, closure, ODO_COV)
+        g.update(5)
+        graphs.append(g)
+    a, b = graphs
+    world = gtsam.Pose2(tx, ty, tt)
+    for k in a.nodes():
+        expected = world.compose(a.estimate(k))
+        assert b.estimate(k).equals(expected, 1e-6)
+    np.testing.assert_allclose(
+        a.joint_marginal(1, 4), b.joint_marginal(1, 4), rtol=1e-6, atol=1e-12
+    )
+    z = gtsam.Pose2(*rng.uniform(-2.0, 2.0, size=3))
+    assert a.mahalanobis_gate(2, 4, z, ODO_COV).d2 == pytest.approx(
+        b.mahalanobis_gate(2, 4, z, ODO_COV).d2, rel=1e-6
+    )

@@ -295,6 +295,8 @@ class PoseGraph:
 
     def update(self, iterations: int = 1) -> None:
         """Run extra iSAM2 updates without new factors (relinearises per the config)."""
+        if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
+            raise BackendError(f"iterations: expected an integer >= 0, got {iterations!r}")
         for _ in range(iterations):
             self._commit([], gtsam.Values(), [])
 
@@ -483,7 +485,11 @@ class PoseGraph:
         return graph
 
     def write_g2o(self, path: str | Path) -> None:
-        """Write current estimates and between factors as g2o (priors are not written)."""
+        """Write current estimates and between factors as g2o.
+
+        Priors are not written (g2o has no prior record); :meth:`from_g2o` puts a gauge
+        prior back on the lowest node id. Numbers are written with full double precision.
+        """
         poses = self.estimates()
         vertices = tuple(
             g2o.G2oVertex(node, tuple(row)) for node, row in zip(self.nodes(), poses, strict=True)
