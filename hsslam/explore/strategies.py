@@ -1,0 +1,205 @@
+"""Exploration strategies over the map belief: RNNA (the paper's) and DFS (its baseline).
+
+A strategy is asked, at every arrival, which slot of the current map node to leave through.
+The caller drives the edge, runs data association on the arrival when the edge was
+unexplored, **links the edge in the belief**, and only then asks for the next move. A
+strategy never sees ground truth; it reads the belief and keeps a little state of its own (a
+pending come-back, a planned path, the DFS stack).
+
+Choices made here (deterministic throughout; no random draws):
+
+- Among several unexplored slots a strategy takes the **lowest counter-clockwise index**.
+- Travel to another node follows the shortest known path by odometric length; among equally
+  near open nodes the lowest id wins (see :meth:`MapBelief.path_to_closest_open`). A planned
+  path is kept while the belief is unchanged and planned again when it changed under it (a
+  merge, an undone closure, a node that became open).
+- **RNNA** always comes back through an edge it has just explored, even when the arrival was
+  matched to an existing node and even when no open node remains afterwards: the
+  forward-and-backward pair is what the PC-method calibrates on. It stops (None) at the first
+  call after that come-back when no node is open.
+- **DFS** is classical depth-first on the robot's route: it keeps the stack of (node, slot) it
+  left through unexplored edges and backtracks by driving those edges back, popping until it
+  reaches a node with an unexplored slot. It stops as soon as no node is open (it does not
+  drive home). If the belief changes so that the stack no longer matches it, or with
+  ``backtrack="nearest"``, it goes to the closest open node instead.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal, Protocol, runtime_checkable
+
+from hsslam.explore.belief import ExploreError, MapBelief
+
+
+@runtime_checkable
+class Strategy(Protocol):
+    """Picks the slot of the current map node to traverse next."""
+
+    name: ClassVar[str]
+
+    def next_move(self, belief: MapBelief, at: int, arrived_via: int | None) -> int | None:
+        """The slot of map node ``at`` to leave through, or None when exploration is done.
+
+        Parameters
+        ----------
+        belief
+            The SLAM's map, with the edge just driven already linked.
+        at
+            The map node the robot is at.
+        arrived_via
+            The slot of ``at`` through which the robot arrived (None at the start).
+        """
+        ...
+
+    def reset(self) -> None:
+        """Forget all state (a new exploration)."""
+        ...
+
+
+def _check_arrival(belief: MapBelief, at: int, arrived_via: int | None) -> None:
+    if at not in belief:
+        raise ExploreError(f"explore: the robot is at unknown map node {at!r}")
+    if arrived_via is not None:
+        belief.neighbour(at, arrived_via)  # validates the slot index
+
+
+class _Planner:
+    """A shortest known path to the closest open node, handed out one move at a time.
+
+    The plan is kept while the belief is unchanged (driving known edges does not change it)
+    and the robot is where the plan says; otherwise it is planned again, so a merge, an
+    undone closure or a node that became open elsewhere is taken into account.
+    """
+
+    def __init__(self) -> None:
+        self.plan: list[tuple[int, int]] = []
+        self._version = -1
+        self.replans = 0
+
+    def clear(self) -> None:
+        self.plan = []
+
+    def next_slot(self, belief: MapBelief, at: int, who: str) -> int | None:
+        if not self.plan or self.plan[0][0] != at or belief.version != self._version:
+            plan = belief.path_to_closest_open(at)
+            if plan is None:
+                if belief.n_open():
+                    raise ExploreError(
+                        f"{who}: no known path from map node {at} to the open nodes "
+                        f"{belief.open_nodes()[:10]}"
+                    )
+                return None
+            self.plan, self._version = plan, belief.version
+            self.replans += 1
+        if not self.plan:  # at is itself open: nothing to drive
+            return None
+        return self.plan.pop(0)[1]
+
+
+class RNNA:
+    """Robust node navigation (Doh et al. 2003, Sec. III): breadth-first at each node.
+
+    At the current node, leave through each unexplored slot and come straight back through
+    the arrival slot; when the node has none left it is closed: drive the shortest known path
+    to the closest open node and repeat there; stop when no node is open.
+    """
+
+    name: ClassVar[str] = "rnna"
+
+    def __init__(self) -> None:
+        self._return_pending = False
+        self._planner = _Planner()
+
+    def reset(self) -> None:
+        self._return_pending = False
+        self._planner.clear()
+
+    def next_move(self, belief: MapBelief, at: int, arrived_via: int | None) -> int | None:
+        _check_arrival(belief, at, arrived_via)
+        if self._return_pending:
+            self._return_pending = False
+            if arrived_via is None or belief.neighbour(at, arrived_via) is None:
+                raise ExploreError(
+                    f"rnna: arrival slot {arrived_via!r} of map node {at} is not linked; "
+                    "link the driven edge before asking for the next move"
+                )
+            self._planner.clear()
+            return arrived_via
+        if belief.n_open() == 0:
+            return None
+        if belief.is_open(at):
+            self._planner.clear()
+            self._return_pending = True
+            return belief.unexplored_slots(at)[0]
+        return self._planner.next_slot(belief, at, self.name)
+
+
+class DFS:
+    """Depth-first exploration, the paper's baseline (Fig. 2(b), Fig. 10(b)).
+
+    Parameters
+    ----------
+    backtrack
+        ``"stack"`` (classical: drive back along the route, popping the stack of nodes left
+        through unexplored edges) or ``"nearest"`` (go to the closest open node by the
+        shortest known path).
+    """
+
+    name: ClassVar[str] = "dfs"
+
+    def __init__(self, backtrack: Literal["stack", "nearest"] = "stack") -> None:
+        if backtrack not in ("stack", "nearest"):
+            raise ExploreError(f"dfs: backtrack must be 'stack' or 'nearest', got {backtrack!r}")
+        self.backtrack = backtrack
+        self._stack: list[tuple[int, int]] = []
+        self._planner = _Planner()
+        self.fallbacks = 0  # times the stack no longer matched the belief
+
+    def reset(self) -> None:
+        self._stack.clear()
+        self._planner.clear()
+        self.fallbacks = 0
+
+    def next_move(self, belief: MapBelief, at: int, arrived_via: int | None) -> int | None:
+        _check_arrival(belief, at, arrived_via)
+        if belief.n_open() == 0:
+            return None
+        if belief.is_open(at):
+            slot = belief.unexplored_slots(at)[0]
+            self._stack.append((at, slot))
+            self._planner.clear()
+            return slot
+        if self.backtrack == "stack" and self._stack:
+            p, s = self._stack.pop()
+            nb = belief.neighbour(p, s) if p in belief else None
+            if nb is not None and nb[0] == at:
+                return nb[1]
+            self._stack.clear()
+            self.fallbacks += 1
+        return self._planner.next_slot(belief, at, self.name)
+
+
+class DFSNearest(DFS):
+    """:class:`DFS` that backtracks to the closest open node instead of along its route."""
+
+    name: ClassVar[str] = "dfs_nearest"
+
+    def __init__(self) -> None:
+        super().__init__(backtrack="nearest")
+
+
+STRATEGIES: dict[str, type[RNNA] | type[DFS]] = {
+    "rnna": RNNA,
+    "dfs": DFS,
+    "dfs_nearest": DFSNearest,
+}
+
+
+def make_strategy(name: str) -> Strategy:
+    """A fresh strategy by registry name (``"rnna"``, ``"dfs"``, ``"dfs_nearest"``)."""
+    try:
+        return STRATEGIES[name]()
+    except KeyError:
+        raise ExploreError(
+            f"explore: unknown strategy {name!r} (choose from {sorted(STRATEGIES)})"
+        ) from None
