@@ -148,8 +148,12 @@ def test_default_layout_numbers(default_world: tuple[HSELayout, OccupancyGrid]) 
     kx, ky = layout.lattice
     assert abs(kx - ky) <= 1
     span = 3700.0 - 2 * layout.wall - 24.0
-    assert layout.pitch[0] == pytest.approx(span / (kx - 1), rel=1e-12)
-    assert layout.pitch[1] == pytest.approx(span / (ky - 1), rel=1e-12)
+    # centre lines sit on cell centres: each within half a cell of the even spacing
+    assert layout.pitch[0] == pytest.approx(span / (kx - 1), abs=layout.resolution / (kx - 1))
+    assert layout.pitch[1] == pytest.approx(span / (ky - 1), abs=layout.resolution / (ky - 1))
+    even = layout.wall + 12.0 + np.linspace(0.0, span, kx)
+    assert np.abs(layout.xs - even).max() <= layout.resolution / 2
+    assert np.allclose((layout.xs / layout.resolution) % 1.0, 0.5)
     assert min(layout.block) > 4 * layout.street_width
     # merged blocks: fewer faces than blocks, and some 2x2 merges
     assert layout.expected_faces < (kx - 1) * (ky - 1)
@@ -216,10 +220,12 @@ def test_walls_are_rough_but_streets_keep_their_width(
     layout, grid = default_world
     clearance = _centre_line_clearance(layout, grid)
     hw, res = layout.street_width / 2, layout.resolution
-    assert clearance.min() >= hw - res / 2
+    # a sampled cell centre lies up to half a cell off the true line (and the nearest rock
+    # cell centre half a cell behind the wall): one cell of slack
+    assert clearance.min() >= hw - res
     assert np.median(clearance) <= hw + layout.roughness
     spread = _wall_spread(layout, grid)
-    # walls recede by up to 'roughness' (2 cells): block edges are not straight
+    # walls recede by up to 'roughness' (3 cells): block edges are not straight
     assert np.mean(spread >= 1) > 0.95
     assert np.mean(spread >= 2) > 0.3
     assert spread.max() <= math.ceil(layout.roughness / res) + 1
@@ -281,7 +287,7 @@ def test_small_worlds_stay_connected_with_full_width_streets(
     _, count = ndimage.label(grid.free)
     assert count == 1
     assert not grid.free[[0, -1], :].any() and not grid.free[:, [0, -1]].any()
-    assert _centre_line_clearance(layout, grid).min() >= layout.street_width / 2 - resolution / 2
+    assert _centre_line_clearance(layout, grid).min() >= layout.street_width / 2 - resolution
     points = np.concatenate([layout.meet_xy, layout.boundary_xy])
     if len(points) > 1:
         assert pdist(points).min() >= layout.street_width
@@ -298,3 +304,46 @@ def test_layout_meet_count_tracks_request(nodes: int, seed: int) -> None:
     deg = layout.degree
     assert int((deg == 2).sum()) == 4
     assert int((deg == 1).sum()) == 0
+
+
+# --- with the GVG extractor ---------------------------------------------------------------
+
+
+def _check_gvg_against_layout(layout: HSELayout, grid: OccupancyGrid) -> None:
+    from hsslam.gvg import extract_gvg
+
+    gvg = extract_gvg(grid)
+    meet, boundary = gvg.meet_nodes, gvg.boundary_nodes
+    assert len(meet) == layout.expected_meet_nodes
+    assert len(boundary) == layout.expected_boundary_nodes
+    assert len(gvg.edges) == layout.expected_edges
+    assert gvg.is_connected()
+    # cycle rank = bounded faces: one per block or merged block
+    faces = gvg.graph.number_of_edges() - len(gvg) + 1
+    kx, ky = layout.lattice
+    assert faces == layout.expected_faces < (kx - 1) * (ky - 1)
+    xy = np.array([gvg.node(i).xy for i in gvg.node_ids])
+    assert pdist(xy).min() >= layout.street_width
+    # each node sits at its planned place (one to one, within a quarter street width)
+    for ids, planned in ((meet, layout.meet_xy), (boundary, layout.boundary_xy)):
+        got = np.array([gvg.node(i).xy for i in ids]).reshape(-1, 2)
+        dist = np.linalg.norm(got[:, None, :] - planned[None, :, :], axis=2)
+        assert np.all(dist.min(axis=1) <= layout.street_width / 4)
+        assert len(set(dist.argmin(axis=1).tolist())) == len(planned)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_default_world_gvg_has_the_planned_nodes(seed: int) -> None:
+    layout = hse_layout(seed=seed)
+    assert abs(layout.expected_meet_nodes - 240) <= 24
+    assert layout.expected_boundary_nodes >= 5
+    _check_gvg_against_layout(layout, render_hse(layout))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_small_world_gvg_has_the_planned_nodes(seed: int) -> None:
+    layout = hse_layout(**SMALL, seed=seed)
+    assert abs(layout.expected_meet_nodes - 30) <= 3
+    assert layout.expected_boundary_nodes >= 1
+    _check_gvg_against_layout(layout, render_hse(layout))

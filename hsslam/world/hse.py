@@ -175,8 +175,12 @@ class HSELayout:
 
     @property
     def pitch(self) -> tuple[float, float]:
-        """Street centre-line spacing ``(along x, along y)``, metres."""
-        return float(self.xs[1] - self.xs[0]), float(self.ys[1] - self.ys[0])
+        """Mean street centre-line spacing ``(along x, along y)``, metres (single spacings
+        differ from it by up to one cell, as centre lines sit on cell centres)."""
+        kx, ky = self.lattice
+        return float(self.xs[-1] - self.xs[0]) / (kx - 1), float(self.ys[-1] - self.ys[0]) / (
+            ky - 1
+        )
 
     @property
     def block(self) -> tuple[float, float]:
@@ -250,6 +254,13 @@ class HSELayout:
         per block or merged block; below ``(kx - 1) * (ky - 1)`` when blocks are merged."""
         v = self.expected_meet_nodes + self.expected_boundary_nodes
         return self.expected_edges - v + 1
+
+
+def _snap(value: np.ndarray | float, resolution: float) -> np.ndarray:
+    """The nearest cell centre. Centre lines on cell centres make every street an odd number
+    of cells wide, so that its one-pixel skeleton (the GVG) runs exactly on the centre line
+    instead of half a cell to one side."""
+    return (np.floor(np.asarray(value) / resolution) + 0.5) * resolution
 
 
 def _degree(h: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -347,12 +358,13 @@ def _place_alleys(
     h: np.ndarray,
     v: np.ndarray,
     street_width: float,
+    res: float,
     count: int,
 ) -> tuple[Alley, ...]:
     """One alley in each of ``count`` random blocks, from a random open wall, at most one
     per segment (two alleys facing each other across a street would make one + junction)."""
     hw = street_width / 2
-    px, py = xs[1] - xs[0], ys[1] - ys[0]
+    px, py = (xs[-1] - xs[0]) / (len(xs) - 1), (ys[-1] - ys[0]) / (len(ys) - 1)
     block_x, block_y = px - street_width, py - street_width
     used: set[tuple[bool, int, int]] = set()
     alleys: list[Alley] = []
@@ -379,8 +391,8 @@ def _place_alleys(
                 continue
             if depth_block < ALLEY_BLOCK_STREETS * street_width:
                 continue
-            along = 0.5 * (along_c[seg] + along_c[seg + 1]) + jitter * along_block
-            end = cross_c[street] + sign * (hw + depth_frac * depth_block)
+            along = _snap(0.5 * (along_c[seg] + along_c[seg + 1]) + jitter * along_block, res)
+            end = _snap(cross_c[street] + sign * (hw + depth_frac * depth_block), res)
             alleys.append(Alley(vertical, street, seg, float(along), float(end)))
             used.add((vertical, street, seg))
             break
@@ -395,7 +407,7 @@ def hse_layout(
     *,
     street_width: float = 24.0,
     pitch_m: float | None = None,
-    roughness: float = 4.0,
+    roughness: float = 6.0,
     roughness_scale: float = 16.0,
     merge_fraction: float = 0.05,
     merge2x2_fraction: float = 0.03,
@@ -482,8 +494,8 @@ def hse_layout(
             f" (nodes={nodes}): blocks need a pitch of at least {min_pitch:g} m"
         )
     hw = street_width / 2
-    xs = wall + hw + np.linspace(0.0, span, kx)
-    ys = wall + hw + np.linspace(0.0, span, ky)
+    xs = _snap(wall + hw + np.linspace(0.0, span, kx), resolution)
+    ys = _snap(wall + hw + np.linspace(0.0, span, ky), resolution)
 
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
     h = np.ones((ky, kx - 1), dtype=bool)
@@ -494,7 +506,7 @@ def hse_layout(
     interior_segments = (ky - 2) * (kx - 1) + (kx - 2) * (ky - 1)
     _remove_segments(rng, deg, h, v, round(merge_fraction * interior_segments))
     n_alleys = round(dead_end_fraction * (kx - 1) * (ky - 1))
-    alleys = _place_alleys(rng, xs, ys, h, v, street_width, n_alleys)
+    alleys = _place_alleys(rng, xs, ys, h, v, street_width, resolution, n_alleys)
     for arr in (xs, ys, h, v):
         arr.setflags(write=False)
     return HSELayout(size_m, resolution, seed, street_width, roughness, roughness_scale,
@@ -527,10 +539,12 @@ def _render_streets(
     along_c: np.ndarray,
     cross_c: np.ndarray,
     present: np.ndarray,
+    alleys: list[Alley],
     layout: HSELayout,
     rng: np.random.Generator,
 ) -> None:
-    """Cut the streets that run along axis 1 of ``free`` (indexed ``[cross, along]``)."""
+    """Cut the streets that run along axis 1 of ``free`` (indexed ``[cross, along]``);
+    ``alleys`` are those leaving these streets."""
     hw, a = layout.street_width / 2, layout.roughness
     n = len(coords)
     # Each open segment spans its two intersections' squares too.
@@ -541,9 +555,14 @@ def _render_streets(
     np.add.at(diff, (streets, start), 1)
     np.add.at(diff, (streets, stop), -1)
     covered = np.cumsum(diff[:, :n], axis=1) > 0
+    # Straight walls at junctions and alley mouths keep each junction one meet point.
     to_junction = np.abs(coords[:, None] - along_c[None, :]).min(axis=1)
-    fade = _fade(to_junction, hw + a, layout.roughness_scale)
-    recess = a * fade * _smooth_noise(rng, (len(cross_c), 2), coords, layout.roughness_scale)
+    fade = np.repeat(_fade(to_junction, hw + a, layout.roughness_scale)[None], len(cross_c), 0)
+    for alley in alleys:
+        mouth = _fade(np.abs(coords - alley.along), hw + a, layout.roughness_scale)
+        np.minimum(fade[alley.street], mouth, out=fade[alley.street])
+    noise = _smooth_noise(rng, (len(cross_c), 2), coords, layout.roughness_scale)
+    recess = a * fade[:, None, :] * noise
     for j, c in enumerate(cross_c):
         r0, r1 = np.searchsorted(coords, (c - hw - a, c + hw + a))
         y = coords[r0:r1, None]
@@ -604,8 +623,10 @@ def render_hse(layout: HSELayout) -> OccupancyGrid:
     coords = (np.arange(n) + 0.5) * layout.resolution
     rng = np.random.default_rng(np.random.SeedSequence(layout.seed).spawn(2)[1])
     free = np.zeros((n, n), dtype=bool)  # [row = y, col = x]
-    _render_streets(free, coords, layout.xs, layout.ys, layout.h_present, layout, rng)
-    _render_streets(free.T, coords, layout.ys, layout.xs, layout.v_present, layout, rng)
+    h_alleys = [a for a in layout.alleys if not a.vertical]
+    v_alleys = [a for a in layout.alleys if a.vertical]
+    _render_streets(free, coords, layout.xs, layout.ys, layout.h_present, h_alleys, layout, rng)
+    _render_streets(free.T, coords, layout.ys, layout.xs, layout.v_present, v_alleys, layout, rng)
     for alley in layout.alleys:
         if alley.vertical:
             _render_alley(free.T, coords, float(layout.xs[alley.street]), alley, layout, rng)
@@ -626,7 +647,7 @@ def hse(
     *,
     street_width: float = 24.0,
     pitch_m: float | None = None,
-    roughness: float = 4.0,
+    roughness: float = 6.0,
     roughness_scale: float = 16.0,
     merge_fraction: float = 0.05,
     merge2x2_fraction: float = 0.03,
