@@ -611,3 +611,28 @@ def test_rigid_world_transform_moves_estimates_and_keeps_body_frame_quantities(s
     assert a.mahalanobis_gate(2, 4, z, ODO_COV).d2 == pytest.approx(
         b.mahalanobis_gate(2, 4, z, ODO_COV).d2, rel=1e-6
     )
+
+
+def test_replace_factors_in_one_update_equals_building_with_new_measurements():
+    cov = np.diag([0.01, 0.01, 0.001])
+    g = PoseGraph(PoseGraphConfig(relinearize_threshold=0.0, relinearize_skip=1))
+    g.add_first(0, (0.0, 0.0, 0.0), np.eye(3) * 1e-6)
+    h1 = g.add_node(1, 0, (1.0, 0.0, 0.1), cov)
+    h2 = g.add_node(2, 1, (1.0, 0.2, 0.0), cov)
+    g.add_between(0, 2, (2.1, 0.3, 0.1), cov)
+    new = g.replace_factors([(h1, (1.05, 0.0, 0.1), cov), (h2, (1.0, 0.25, 0.0), cov * 2)])
+    g.update(5)
+    ref = PoseGraph(PoseGraphConfig(relinearize_threshold=0.0, relinearize_skip=1))
+    ref.add_first(0, (0.0, 0.0, 0.0), np.eye(3) * 1e-6)
+    ref.add_node(1, 0, (1.05, 0.0, 0.1), cov)
+    ref.add_node(2, 1, (1.0, 0.25, 0.0), cov * 2)
+    ref.add_between(0, 2, (2.1, 0.3, 0.1), cov)
+    ref.update(5)
+    assert len(new) == 2 and g.num_factors == 4
+    assert np.allclose(g.estimates(), ref.estimates(), atol=1e-6)
+    assert np.allclose(g.marginal(2), ref.marginal(2), rtol=1e-6)
+    with pytest.raises(BackendError, match="twice"):
+        g.replace_factors([(new[0], (1.0, 0.0, 0.0), cov), (new[0], (1.0, 0.0, 0.0), cov)])
+    with pytest.raises(BackendError):
+        g.replace_factors([(new[0], (np.nan, 0.0, 0.0), cov)])
+    assert g.num_factors == 4

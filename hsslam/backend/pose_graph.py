@@ -293,6 +293,29 @@ class PoseGraph:
         self._commit([record], gtsam.Values(), [handle])
         return record.handle
 
+    def replace_factors(self, items: Sequence[tuple[int, PoseLike, np.ndarray]]) -> list[int]:
+        """Replace many factors' measurements and covariances in one iSAM2 update.
+
+        ``items`` holds ``(handle, delta, cov)`` triples; all are validated before the graph
+        is touched. Returns the new handles in the same order. This is what a re-calibration
+        of the odometry needs: every past traversal factor changes at once, and one update
+        costs about as much as one of the many single replacements it stands for.
+        """
+        handles = [self._check_handle(h) for h, _, _ in items]
+        if len(set(handles)) != len(handles):
+            raise BackendError("replace_factors: a handle appears twice")
+        checked = [
+            (as_pose2(d, f"items[{k}].delta"), as_covariance(c, f"items[{k}].cov"))
+            for k, (_, d, c) in enumerate(items)
+        ]
+        olds = [self._records[h] for h in handles]
+        records = [
+            self._record(old.kind, old.i, old.j, pose, cov)
+            for old, (pose, cov) in zip(olds, checked, strict=True)
+        ]
+        self._commit(records, gtsam.Values(), handles)
+        return [r.handle for r in records]
+
     def update(self, iterations: int = 1) -> None:
         """Run extra iSAM2 updates without new factors (relinearises per the config)."""
         if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:

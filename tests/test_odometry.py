@@ -1,0 +1,80 @@
+"""The SLAM's odometry model: covariance in SE(2) exponential coordinates."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hsslam.odometry import OdometryModel, lie_covariance
+from hsslam.robot.kinematics import (
+    NO_ERROR,
+    SystematicError,
+    encoder_readings,
+    integrate,
+    wheels_along_polyline,
+)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 30))
+def test_lie_covariance_equals_numerical_jacobian(seed, n):
+    rng = np.random.default_rng(seed)
+    b = 0.5
+    r = rng.uniform(0.1, 1.5, n)
+    left = r + rng.normal(0.0, 0.1, n)
+    k_r, k_l = 1e-3, 2e-3
+    end = gtsam.Pose2(*integrate(r, left, b)[-1])
+    eps = 1e-6
+    rows = []
+    for k in range(n):
+        for wheel in (r, left):
+            saved = wheel[k]
+            wheel[k] = saved + eps
+            moved = gtsam.Pose2(*integrate(r, left, b)[-1])
+            wheel[k] = saved
+            rows.append(np.asarray(gtsam.Pose2.Logmap(end.between(moved))) / eps)
+    jac = np.array(rows)
+    q = np.ravel(np.stack([k_r * np.abs(r), k_l * np.abs(left)], axis=1))
+    expected = (jac.T * q) @ jac
+    pose, cov = lie_covariance(r, left, b, k_r, k_l)
+    assert np.allclose(cov, expected, rtol=1e-4, atol=1e-9)
+    assert np.allclose(pose[:2], [end.x(), end.y()])
+
+
+def test_monte_carlo_of_a_long_edge_at_ten_percent():
+    """At u = 0.1 over a 240 m curved edge the exponential-coordinate covariance matches the
+    Monte Carlo scatter of Logmap(odometry^-1 truth) within 10 % per standard deviation."""
+    t = np.linspace(0.0, 1.0, 60)
+    poly = np.stack([240.0 * t, 20.0 * np.sin(3.0 * t)], axis=1)
+    b, s, u = 0.5, 240.0, 0.1
+    k = (u * s) ** 2 / (s / 2 + 2 * s**3 / (3 * b * b))
+    r, left, _ = wheels_along_polyline(poly, b, 0.0, 1.0)
+    truth = gtsam.Pose2(*integrate(r, left, b)[-1])
+    _, cov = lie_covariance(r, left, b, k, k)
+    rng = np.random.default_rng(7)
+    errs = []
+    for _ in range(2000):
+        m_r, m_l = encoder_readings(r, left, NO_ERROR, k, k, rng)
+        z = gtsam.Pose2(*integrate(m_r, m_l, b)[-1])
+        errs.append(np.asarray(gtsam.Pose2.Logmap(z.between(truth))))
+    sample = np.cov(np.array(errs).T)
+    assert np.allclose(np.sqrt(np.diag(sample)), np.sqrt(np.diag(cov)), rtol=0.1)
+    # Correlations keep their signs.
+    assert np.all(np.sign(sample[np.triu_indices(3, 1)]) == np.sign(cov[np.triu_indices(3, 1)]))
+
+
+def test_model_applies_calibration_and_floor():
+    enc = np.array([[1.0, 1.0]] * 10)
+    plain = OdometryModel(wheelbase=0.5)
+    pose, cov = plain.relative_pose(enc)
+    assert pose == pytest.approx([10.0, 0.0, 0.0])
+    assert np.allclose(np.diag(cov), [1e-6, 1e-6, 1e-10])
+    # E_d > 1 means the right wheel is larger: equal encoder counts turn the robot left.
+    cal = plain.with_calibration(SystematicError(1.02, 1.05), k_r=1e-4, k_l=1e-4)
+    pose2, cov2 = cal.relative_pose(enc)
+    c_r, c_l = SystematicError(1.02, 1.05).wheel_factors()
+    assert pose2[2] == pytest.approx(10.0 * (c_r - c_l) / (0.5 * 1.05))
+    assert cov2[2, 2] > cov[2, 2] and cal.k_r == 1e-4
