@@ -200,7 +200,7 @@ def wheels_along_polyline(
     ds_r = np.empty(n)
     ds_l = np.empty(n)
     kinds = np.repeat(np.arange(len(seg)), pieces + 1)
-    first = np.concatenate([[0], np.cumsum(pieces + 1)[:-1]])
+    first = np.cumsum(pieces + 1) - (pieces + 1)  # empty, not [0], for a point polyline
     is_turn = np.zeros(n, dtype=bool)
     is_turn[first] = True
     straight = lengths[kinds] / pieces[kinds]
