@@ -254,6 +254,28 @@ def test_shortest_path_and_closest_open():
     assert b.closest_open(n[1]) == n[0]
 
 
+def test_open_nodes_near_and_the_slack_rule():
+    # A closed hub 0 with spokes of 10, 12 and 16 m to open nodes 1, 2, 3 (ids = age).
+    b = MapBelief()
+    hub = quad(b, 3)
+    spokes = [quad(b, 2) for _ in range(3)]
+    for slot, (m, length) in enumerate(zip(spokes, (10.0, 12.0, 16.0), strict=True)):
+        b.link(hub, slot, m, 0, length)
+    assert b.open_nodes_near(hub) == {1: 10.0}
+    assert b.open_nodes_near(hub, 1.25) == {1: 10.0, 2: 12.0}
+    assert b.open_nodes_near(hub, 1.6) == {1: 10.0, 2: 12.0, 3: 16.0}
+    with pytest.raises(ExploreError, match="slack"):
+        b.open_nodes_near(hub, 0.9)
+    # Make the nearest open node the youngest: relink so node 3 is at 10 m, node 1 at 16 m.
+    b.unlink(hub, 0)
+    b.unlink(hub, 2)
+    b.link(hub, 0, spokes[2], 0, 10.0)
+    b.link(hub, 2, spokes[0], 0, 16.0)
+    assert RNNA().next_move(b, hub, None) == 0  # the paper's rule: nearest (node 3)
+    assert RNNA(slack=1.25).next_move(b, hub, None) == 1  # oldest within 12.5 m: node 2
+    assert RNNA(slack=1.6).next_move(b, hub, None) == 2  # oldest within 16 m: node 1
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.data())
 def test_random_link_unlink_merge_keep_invariants(data):
@@ -294,7 +316,10 @@ def test_random_link_unlink_merge_keep_invariants(data):
 def test_registry_and_unknown_names():
     assert isinstance(make_strategy("rnna"), RNNA)
     assert isinstance(make_strategy("dfs"), DFS)
-    assert sorted(STRATEGIES) == ["dfs", "dfs_nearest", "rnna"]
+    assert sorted(STRATEGIES) == ["dfs", "dfs_nearest", "rnna", "rnna_compact"]
+    assert make_strategy("rnna_compact").slack == 1.5
+    with pytest.raises(ExploreError, match="slack"):
+        RNNA(slack=0.5)
     with pytest.raises(ExploreError, match="unknown strategy 'bfs'"):
         make_strategy("bfs")
     with pytest.raises(ExploreError, match="backtrack"):
@@ -304,7 +329,7 @@ def test_registry_and_unknown_names():
 @pytest.mark.parametrize(
     "builder", [lambda: lattice_gvg(3, 3, 10.0), ring_with_spur_gvg, loops_gvg]
 )
-@pytest.mark.parametrize("name", ["rnna", "dfs", "dfs_nearest"])
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
 def test_strategies_map_hand_made_worlds(builder, name):
     gvg = builder()
     r = explore_oracle(gvg, name)
@@ -318,7 +343,7 @@ def test_strategies_map_hand_made_worlds(builder, name):
     assert len(r.open_after_new) == len(gvg) - 1
     # Only a new node can raise the count, and it is recorded right after its link.
     assert r.max_open == max([1, *r.open_after_new])
-    if name == "rnna":
+    if name.startswith("rnna"):
         assert min(counts.values()) >= 2
 
 
@@ -421,7 +446,7 @@ def connected_multigraphs(draw):
 def test_random_multigraphs_are_fully_mapped(case):
     g, pos, start = case
     gvg = gvg_from_graph(g, pos, clearance=0.2)
-    for name in ("rnna", "dfs", "dfs_nearest"):
+    for name in sorted(STRATEGIES):
         strategy = make_strategy(name)
         r = explore_oracle(gvg, strategy, start_node=start)
         assert r.map_equal, name
@@ -431,7 +456,7 @@ def test_random_multigraphs_are_fully_mapped(case):
             assert 0 <= slot < gvg.node(node).degree
         assert sum(r.through_unexplored) == g.number_of_edges()
         counts = edge_counts(gvg, r.traversals)
-        if name == "rnna":
+        if name.startswith("rnna"):
             assert min(counts.values()) >= 2
         if name == "dfs":
             assert strategy.fallbacks == 0  # the stack always matched the belief
@@ -453,3 +478,25 @@ def test_lattice_240_rnna_keeps_fewer_open_nodes_than_dfs():
     total_km = sum(e.length for e in gvg.edges) / 1000
     assert total_km == pytest.approx(112.25, abs=1e-9)
     assert rnna.travel_km >= 2 * total_km  # every edge at least out and back
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_default_hse_oracle(seed):
+    # The default world (3.7 km, ~240 nodes) through the real GVG extractor. The paper's
+    # rule ("rnna") maps it but keeps about as many open nodes as DFS (28-46 against 31-40
+    # over seeds 0-9 when measured); the compact variant keeps fewer than DFS on each seed.
+    from hsslam.gvg import extract_gvg
+    from hsslam.world.hse import hse
+
+    gvg = extract_gvg(hse(seed=seed))
+    assert gvg.is_connected()
+    runs = {name: explore_oracle(gvg, name) for name in ("rnna", "rnna_compact", "dfs")}
+    for r in runs.values():
+        assert r.map_equal
+        assert r.mapped_nodes == len(gvg)
+    total_km = sum(e.length for e in gvg.edges) / 1000
+    for name in ("rnna", "rnna_compact"):
+        assert runs[name].travel_km >= 2 * total_km - 1e-9  # out and back on every edge
+    assert runs["dfs"].travel_km < runs["rnna"].travel_km
+    assert runs["rnna_compact"].max_open < runs["dfs"].max_open

@@ -305,11 +305,30 @@ class MapBelief:
         _, prev, hit = self._dijkstra(a, self._open.__contains__)
         return None if hit is None else self._moves_to(hit, prev)
 
+    def open_nodes_near(self, a: int, slack: float = 1.0) -> dict[int, float]:
+        """The open nodes whose known path length from ``a`` is at most ``slack`` times that
+        of the closest one, with their path lengths (metres); empty when none is reachable.
+
+        Parameters
+        ----------
+        slack
+            >= 1; 1 gives the closest open node(s) only.
+        """
+        if not (math.isfinite(slack) and slack >= 1.0):
+            raise ExploreError(f"belief: slack must be a finite number >= 1, got {slack!r}")
+        dist, _, hit = self._dijkstra(a, self._open.__contains__)
+        if hit is None:
+            return {}
+        bound = slack * dist[hit] + 1e-9 * (1.0 + dist[hit])
+        dist, _, _ = self._dijkstra(a, lambda n: False, bound=bound)
+        return {n: d for n, d in dist.items() if n in self._open}
+
     # --- internals --------------------------------------------------------------------------
     def _dijkstra(
-        self, a: int, stop: Callable[[int], bool]
+        self, a: int, stop: Callable[[int], bool], bound: float = math.inf
     ) -> tuple[dict[int, float], dict[int, tuple[int, int] | None], int | None]:
-        """Dijkstra from ``a`` until a node for which ``stop`` holds is settled.
+        """Dijkstra from ``a`` until a node for which ``stop`` holds is settled, or until the
+        next node is farther than ``bound`` (metres).
 
         Returns the settled distances (metres), the predecessor move of each settled node and
         the stopping node (None when none is reachable). Heap entries order by (distance,
@@ -322,6 +341,8 @@ class MapBelief:
         heap: list[tuple[float, int, int, int]] = [(0.0, a, -1, -1)]
         while heap:
             d, n, pn, ps = heapq.heappop(heap)
+            if d > bound:
+                break
             if n in dist:
                 continue
             dist[n] = d

@@ -26,6 +26,7 @@ Choices made here (deterministic throughout; no random draws):
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar, Literal, Protocol, runtime_checkable
 
 from hsslam.explore.belief import ExploreError, MapBelief
@@ -79,9 +80,16 @@ class _Planner:
     def clear(self) -> None:
         self.plan = []
 
-    def next_slot(self, belief: MapBelief, at: int, who: str) -> int | None:
+    def next_slot(self, belief: MapBelief, at: int, who: str, slack: float = 1.0) -> int | None:
+        """The next move towards the target, planning one if needed. The target is the
+        closest open node (``slack == 1``) or the oldest (lowest id) open node within
+        ``slack`` times the closest one's path length."""
         if not self.plan or self.plan[0][0] != at or belief.version != self._version:
-            plan = belief.path_to_closest_open(at)
+            if slack == 1.0:
+                plan = belief.path_to_closest_open(at)
+            else:
+                near = belief.open_nodes_near(at, slack)
+                plan = belief.shortest_path(at, min(near)) if near else None
             if plan is None:
                 if belief.n_open():
                     raise ExploreError(
@@ -102,11 +110,21 @@ class RNNA:
     At the current node, leave through each unexplored slot and come straight back through
     the arrival slot; when the node has none left it is closed: drive the shortest known path
     to the closest open node and repeat there; stop when no node is open.
+
+    Parameters
+    ----------
+    slack
+        1 (default) is the paper's rule: the closest open node by known path length. Above
+        1, the target is the oldest (lowest id) open node whose path is at most ``slack``
+        times the closest one's (see :class:`RNNACompact`).
     """
 
     name: ClassVar[str] = "rnna"
 
-    def __init__(self) -> None:
+    def __init__(self, slack: float = 1.0) -> None:
+        if not (isinstance(slack, int | float) and math.isfinite(slack) and slack >= 1.0):
+            raise ExploreError(f"rnna: slack must be a finite number >= 1, got {slack!r}")
+        self.slack = float(slack)
         self._return_pending = False
         self._planner = _Planner()
 
@@ -131,7 +149,24 @@ class RNNA:
             self._planner.clear()
             self._return_pending = True
             return belief.unexplored_slots(at)[0]
-        return self._planner.next_slot(belief, at, self.name)
+        return self._planner.next_slot(belief, at, self.name, self.slack)
+
+
+class RNNACompact(RNNA):
+    """:class:`RNNA` with ``slack=1.5``: when closed, go to the oldest open node among those
+    at most 1.5 times as far as the closest one.
+
+    Beyond the paper. On the default HSE the paper's rule (the closest open node) moves on
+    to a just-discovered neighbour almost every time, so the closed region grows like a snake
+    and leaves a long trail of open nodes behind it (40 or more on some seeds, more than
+    DFS). Preferring the older of the nearly-as-close open nodes fills those gaps first and
+    keeps the frontier compact at no extra travel; see ``benchmarks/bench_explore.py``.
+    """
+
+    name: ClassVar[str] = "rnna_compact"
+
+    def __init__(self) -> None:
+        super().__init__(slack=1.5)
 
 
 class DFS:
@@ -190,13 +225,15 @@ class DFSNearest(DFS):
 
 STRATEGIES: dict[str, type[RNNA] | type[DFS]] = {
     "rnna": RNNA,
+    "rnna_compact": RNNACompact,
     "dfs": DFS,
     "dfs_nearest": DFSNearest,
 }
 
 
 def make_strategy(name: str) -> Strategy:
-    """A fresh strategy by registry name (``"rnna"``, ``"dfs"``, ``"dfs_nearest"``)."""
+    """A fresh strategy by registry name (``"rnna"``, ``"rnna_compact"``, ``"dfs"``,
+    ``"dfs_nearest"``)."""
     try:
         return STRATEGIES[name]()
     except KeyError:
