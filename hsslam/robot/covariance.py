@@ -16,11 +16,16 @@ with ``e_i = (n_r,i - n_l,i) / b``). The position error's quadratic part is
 phi_l)``; the double sum is computed in O(N) with suffix sums. ``Q`` is uncorrelated with the
 first-order error (odd moments vanish), so it only adds to the 2 x 2 position block.
 
-The record's covariance is the mean squared error of the odometry about the truth,
-``J S J^T + Cov(Q) + E[Q] E[Q]^T`` (the bias is not removed from ``.odometry``, which stays the
-plain integration of the encoders): with it the mean squared Mahalanobis error is 3 by
-construction, as far as the second-order model holds. Evaluated along the encoder path, i.e.
-at the estimate, as an EKF would.
+The record's covariance is ``J S J^T + Cov(Q)``, with ``J`` and ``Q`` evaluated along the
+encoder path, i.e. at the estimate, as an EKF would. The bias ``E[Q]`` is not removed from
+``.odometry`` (which stays the plain integration of the encoders) and ``E[Q] E[Q]^T`` is not
+added either: measured, it double counts. The estimate's own path wanders in heading like the
+noise does, so its first-order needle is already turned along the track by about the bias's
+share (straight 240 m edge at u = 0.2: along-track variance 99 m^2 in Monte Carlo, 115 m^2
+from the first order at the estimate, 217 m^2 with ``Cov(Q) + E[Q] E[Q]^T`` added). With
+``Cov(Q)`` alone the mean squared Mahalanobis error of 1000 noisy runs is 3.0 to 3.3 on
+straight, arc and S-shaped edges at u = 0.05 and 0.2 (first order alone: 16 to 43 on a
+straight edge).
 """
 
 from __future__ import annotations
@@ -74,7 +79,7 @@ def odometry_covariance(
     k_r, k_l
         Chong-Kleeman coefficients (metres).
     second_order
-        Add ``Cov(Q) + E[Q] E[Q]^T`` (module docstring) to the position block.
+        Add ``Cov(Q)`` (module docstring) to the position block.
     floor
         ``(sigma_xy, sigma_theta)`` (metres, radians) added in quadrature to the diagonal.
 
@@ -87,8 +92,8 @@ def odometry_covariance(
     """
     pose, cov = propagate(ds_r, ds_l, wheelbase, k_r, k_l)
     if second_order:
-        mean, extra = second_order_terms(ds_r, ds_l, wheelbase, k_r, k_l)
-        cov[:2, :2] += extra + np.outer(mean, mean)
+        _, extra = second_order_terms(ds_r, ds_l, wheelbase, k_r, k_l)
+        cov[:2, :2] += extra
     if floor is not None:
         cov[np.diag_indices(3)] += np.array([floor[0] ** 2, floor[0] ** 2, floor[1] ** 2])
     return pose, cov
