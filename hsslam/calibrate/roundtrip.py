@@ -1,0 +1,265 @@
+"""Round trips of one GVG edge, validated and split into mirror-matched heading pieces.
+
+A round trip is what RNNA records when it drives an edge from node A to node B and straight
+back. Its two encoder streams (right, left wheel distances in nominal-parameter metres, one
+row per simulation step, the same layout as :attr:`hsslam.robot.records.Traversal.encoders`):
+
+``forward`` (A to B)
+    May begin with the turn in place at A onto the edge (rows where the wheels roll in opposite
+    directions). Its physical angle depends on where the robot came from and is unknown to the
+    calibration, so those leading rows are ignored. The rest is the *forward drive*: from A on
+    the edge's departure tangent to B, arriving on the edge's arrival tangent.
+``backward`` (B to A)
+    Must begin with the *reversal*: the turn in place at B onto the way back. Because the
+    robot comes straight back along the same curve, its physical angle is exactly ``+pi`` or
+    ``-pi`` (the sign is read from the data). The rest is the *backward drive* back to A,
+    ending on the reversed departure tangent. A final turn at A belongs to whatever traversal
+    comes next and is not part of this round trip.
+
+This is exactly what two consecutive :class:`~hsslam.robot.records.Traversal` records give
+(A to B, then B to A): each starts with its turn in place onto the chosen edge.
+
+Mirror matching (why pieces): the backward drive traces the forward curve in reverse, so the
+heading change of any stretch of the forward drive plus that of the same stretch driven back
+is physically zero. Cutting both drives at matching points (by arclength fraction) therefore
+gives several independent "heading closures" per round trip. Cuts are only placed where both
+drives roll straight for a margin around the cut, so that arclength noise cannot move a turn
+from one piece into the next.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hsslam.errors import CalibrationError
+
+#: Turn-in-place rows with a nominal angle (radians) up to this are treated as straight when
+#: choosing cut points. 0: every turn counts, so noise-free data close exactly.
+CUT_TURN_TOL = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class RoundTrip:
+    """Encoder readings of one edge driven out (A to B) and straight back (B to A).
+
+    Attributes
+    ----------
+    forward
+        ``(N, 2)`` per-step encoder distances (right, left), nominal metres, A to B; leading
+        turn-in-place rows (the turn onto the edge at A) are ignored.
+    backward
+        ``(M, 2)`` per-step encoder distances, B to A, starting with the reversal at B (a turn
+        in place of physically +-pi) followed by the drive back.
+    """
+
+    forward: np.ndarray
+    backward: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class HeadingPieces:
+    """The heading rows of one round trip for the linear heading model.
+
+    Each row ``j`` is a set of steps whose corrected heading change is
+    ``(u_R * sum_r[j] - u_L * sum_l[j]) / b_nom`` and whose physical value is ``target[j]``
+    (radians); ``abs_r[j]``, ``abs_l[j]`` are the sums of ``|m|`` that set its variance.
+    Row 0 is the reversal (target +-pi); the others are mirror-matched drive pieces (target 0).
+    """
+
+    sum_r: np.ndarray
+    sum_l: np.ndarray
+    abs_r: np.ndarray
+    abs_l: np.ndarray
+    target: np.ndarray
+    forward_length: float
+    backward_length: float
+
+    def collapsed(self) -> HeadingPieces:
+        """One row: the whole round-trip heading closure (physical value +-pi)."""
+        return HeadingPieces(
+            sum_r=self.sum_r.sum(keepdims=True),
+            sum_l=self.sum_l.sum(keepdims=True),
+            abs_r=self.abs_r.sum(keepdims=True),
+            abs_l=self.abs_l.sum(keepdims=True),
+            target=self.target.sum(keepdims=True),
+            forward_length=self.forward_length,
+            backward_length=self.backward_length,
+        )
+
+
+def _as_encoders(value: object, index: int, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"round trip {index}: field '{name}' is not numeric") from exc
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise CalibrationError(
+            f"round trip {index}: field '{name}' must have shape (N, 2), got {arr.shape}"
+        )
+    if arr.shape[0] == 0:
+        raise CalibrationError(f"round trip {index}: field '{name}' is empty")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row = int(np.argwhere(bad)[0, 0])
+        raise CalibrationError(
+            f"round trip {index}: field '{name}' has a non-finite value at row {row}"
+        )
+    return arr
+
+
+def _turn_rows(enc: np.ndarray) -> np.ndarray:
+    """Rows where the wheels roll in opposite directions: turns in place."""
+    return enc[:, 0] * enc[:, 1] < 0
+
+
+def _leading_turns(enc: np.ndarray) -> int:
+    """Number of leading rows that are turns in place or do not move at all."""
+    moving_straight = ~(_turn_rows(enc) | ((enc[:, 0] == 0) & (enc[:, 1] == 0)))
+    first = np.flatnonzero(moving_straight)
+    return int(first[0]) if first.size else len(enc)
+
+
+def split_round_trip(
+    trip: RoundTrip, index: int, wheelbase_nominal: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validate a round trip and split it into (forward drive, reversal, backward drive).
+
+    Raises
+    ------
+    CalibrationError
+        Bad arrays, a backward run that does not start with a reversal of about pi, or drives
+        whose lengths differ by more than 20 % (the two runs are not of the same edge).
+    """
+    fwd = _as_encoders(trip.forward, index, "forward")
+    bwd = _as_encoders(trip.backward, index, "backward")
+    fwd = fwd[_leading_turns(fwd) :]
+    n_rev = _leading_turns(bwd)
+    rev, bdrive = bwd[:n_rev], bwd[n_rev:]
+    if len(fwd) == 0:
+        raise CalibrationError(f"round trip {index}: field 'forward' has no drive after its turn")
+    if len(bdrive) == 0:
+        raise CalibrationError(f"round trip {index}: field 'backward' has no drive after its turn")
+    angle = float(np.sum(rev[:, 0] - rev[:, 1])) / wheelbase_nominal
+    if not (0.5 * np.pi < abs(angle) < 1.5 * np.pi):
+        raise CalibrationError(
+            f"round trip {index}: field 'backward' must start with a reversal (turn in place "
+            f"of about pi), its leading turn is {angle:.3f} rad"
+        )
+    len_f = float(np.sum(fwd[:, 0] + fwd[:, 1])) / 2.0
+    len_b = float(np.sum(bdrive[:, 0] + bdrive[:, 1])) / 2.0
+    if min(len_f, len_b) <= 0 or abs(len_f - len_b) > 0.2 * max(len_f, len_b):
+        raise CalibrationError(
+            f"round trip {index}: fields 'forward' and 'backward' are not the same edge: "
+            f"drive lengths {len_f:.2f} m and {len_b:.2f} m differ by more than 20 %"
+        )
+    return fwd, rev, bdrive
+
+
+def _cut_positions(
+    fwd: np.ndarray, bwd: np.ndarray, wheelbase: float, pieces: int
+) -> list[tuple[int, int]]:
+    """Matching step boundaries ``(i_forward, j_backward)`` at about ``p / pieces`` of the way.
+
+    A boundary qualifies when no turn (above :data:`CUT_TURN_TOL`) lies within the arclength
+    mismatch plus a slack of 1 % of the edge, in either drive; otherwise that cut is skipped.
+    """
+    ds_f = 0.5 * (fwd[:, 0] + fwd[:, 1])
+    ds_b = 0.5 * (bwd[:, 0] + bwd[:, 1])
+    s_f = np.concatenate([[0.0], np.cumsum(ds_f)])
+    s_b = np.concatenate([[0.0], np.cumsum(ds_b)])
+    len_f, len_b = s_f[-1], s_b[-1]
+
+    def turn_positions(enc: np.ndarray, s: np.ndarray) -> np.ndarray:
+        big = np.abs(enc[:, 0] - enc[:, 1]) / wheelbase > CUT_TURN_TOL
+        return s[:-1][_turn_rows(enc) & big]
+
+    turns_f = turn_positions(fwd, s_f)
+    turns_b = turn_positions(bwd, s_b)
+
+    def clearance(pos: np.ndarray, turns: np.ndarray) -> np.ndarray:
+        if turns.size == 0:
+            return np.full(pos.shape, np.inf)
+        k = np.clip(np.searchsorted(turns, pos), 1, turns.size) - 1
+        left = np.abs(pos - turns[k])
+        right = np.abs(turns[np.minimum(k + 1, turns.size - 1)] - pos)
+        return np.minimum(left, right)
+
+    slack = 0.01 * max(len_f, len_b)
+    cuts: list[tuple[int, int]] = []
+    last_i, last_j = 0, len(bwd)
+    for p in range(1, pieces):
+        target = p / pieces
+        cand = np.flatnonzero(np.abs(s_f / len_f - target) < 0.5 / pieces)
+        cand = cand[(cand > last_i) & (cand < len(fwd))]
+        if cand.size == 0:
+            continue
+        mirror = len_b * (1.0 - s_f[cand] / len_f)
+        j = np.clip(np.searchsorted(s_b, mirror), 1, len(bwd) - 1)
+        j = np.where(np.abs(s_b[j - 1] - mirror) < np.abs(s_b[j] - mirror), j - 1, j)
+        mismatch = np.abs(s_b[j] - mirror) + slack
+        ok = (clearance(s_f[cand], turns_f) > mismatch) & (clearance(s_b[j], turns_b) > mismatch)
+        ok &= (j < last_j) & (j > 0)
+        if not ok.any():
+            continue
+        best = np.flatnonzero(ok)[np.argmin(np.abs(s_f[cand[ok]] / len_f - target))]
+        last_i, last_j = int(cand[best]), int(j[best])
+        cuts.append((last_i, last_j))
+    return cuts
+
+
+def heading_pieces(
+    trip: RoundTrip, index: int, wheelbase_nominal: float, pieces: int
+) -> HeadingPieces:
+    """Split a validated round trip into its reversal row and mirror-matched drive pieces."""
+    fwd, rev, bwd = split_round_trip(trip, index, wheelbase_nominal)
+    cuts = _cut_positions(fwd, bwd, wheelbase_nominal, pieces)
+    bounds_f = [0] + [i for i, _ in cuts] + [len(fwd)]
+    bounds_b = [len(bwd)] + [j for _, j in cuts] + [0]
+    rows_r, rows_l, abs_r, abs_l = [], [], [], []
+    rev_angle = float(np.sum(rev[:, 0] - rev[:, 1])) / wheelbase_nominal
+    for block in [rev]:
+        rows_r.append(block[:, 0].sum())
+        rows_l.append(block[:, 1].sum())
+        abs_r.append(np.abs(block[:, 0]).sum())
+        abs_l.append(np.abs(block[:, 1]).sum())
+    for p in range(len(bounds_f) - 1):
+        # Forward stretch p and the backward rows that drive the same stretch back.
+        block = np.concatenate(
+            [fwd[bounds_f[p] : bounds_f[p + 1]], bwd[bounds_b[p + 1] : bounds_b[p]]]
+        )
+        rows_r.append(block[:, 0].sum())
+        rows_l.append(block[:, 1].sum())
+        abs_r.append(np.abs(block[:, 0]).sum())
+        abs_l.append(np.abs(block[:, 1]).sum())
+    target = np.zeros(len(rows_r))
+    target[0] = np.pi * np.sign(rev_angle)
+    return HeadingPieces(
+        sum_r=np.array(rows_r),
+        sum_l=np.array(rows_l),
+        abs_r=np.array(abs_r),
+        abs_l=np.array(abs_l),
+        target=target,
+        forward_length=float(np.sum(fwd[:, 0] + fwd[:, 1])) / 2.0,
+        backward_length=float(np.sum(bwd[:, 0] + bwd[:, 1])) / 2.0,
+    )
+
+
+def as_round_trips(
+    round_trips: Sequence[RoundTrip | tuple[np.ndarray, np.ndarray]],
+) -> list[RoundTrip]:
+    """Accept :class:`RoundTrip` objects or ``(forward, backward)`` pairs."""
+    out = []
+    for i, trip in enumerate(round_trips):
+        if isinstance(trip, RoundTrip):
+            out.append(trip)
+        elif isinstance(trip, tuple | list) and len(trip) == 2:
+            out.append(RoundTrip(forward=trip[0], backward=trip[1]))
+        else:
+            raise CalibrationError(
+                f"round trip {i}: expected a RoundTrip or a (forward, backward) pair, "
+                f"got {type(trip).__name__}"
+            )
+    return out
