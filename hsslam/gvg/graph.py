@@ -126,6 +126,7 @@ class GVG:
 
     def __init__(self, graph: nx.MultiGraph, *, tangent_scale: float = 1.5) -> None:
         self.graph = graph
+        self.tangent_scale = float(tangent_scale)
         self._edges: dict[EdgeKey, GVGEdge] = {}
         ends: dict[int, list[tuple[float, EdgeKey, bool]]] = {n: [] for n in graph.nodes}
         for a, b, key, data in graph.edges(keys=True, data=True):

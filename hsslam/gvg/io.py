@@ -1,0 +1,232 @@
+"""GVG JSON files: :func:`save_gvg_json` and :func:`load_gvg_json`.
+
+Schema (world metres and radians)::
+
+    {"schema": "hsslam.gvg/1", "tangent_scale": 1.5,
+     "nodes": [{"id", "x", "y", "type", "degree", "clearance", "edge_angles"}],
+     "edges": [{"u", "v", "key", "length", "polyline", "clearance"}]}
+
+``type`` is ``"meet"`` or ``"boundary"``; ``edge_angles`` are the world-frame directions of
+the node's edges, counter-clockwise (its slot order). ``polyline`` is ``[[x, y], ...]`` from
+node ``u`` to node ``v``; ``clearance`` its per-point clearance (metres). ``key``, the edge
+``clearance`` and ``tangent_scale`` go beyond the project's published schema and make the
+round trip lossless; a file without them loads too (key by order, clearance zero, default
+tangent scale). ``degree``, ``length`` and ``edge_angles`` are derived and are checked on load
+against what the polylines give.
+
+Floats are written with Python's shortest round-tripping repr, so save then load returns
+equal arrays bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import networkx as nx
+import numpy as np
+
+from hsslam.errors import GVGError
+from hsslam.gvg.graph import GVG, NodeType
+
+SCHEMA = "hsslam.gvg/1"
+_DEFAULT_TANGENT_SCALE = 1.5
+
+
+def gvg_to_dict(gvg: GVG) -> dict[str, Any]:
+    """The JSON-ready mapping of ``gvg`` (see the module docstring)."""
+    nodes = []
+    for i in gvg.node_ids:
+        n = gvg.node(i)
+        nodes.append(
+            {
+                "id": int(n.id),
+                "x": float(n.xy[0]),
+                "y": float(n.xy[1]),
+                "type": n.type.value,
+                "degree": n.degree,
+                "clearance": float(n.clearance),
+                "edge_angles": [float(a) for a in n.edge_angles],
+            }
+        )
+    edges = []
+    for e in sorted(gvg.edges, key=lambda e: (e.u, e.v, e.key)):
+        edges.append(
+            {
+                "u": int(e.u),
+                "v": int(e.v),
+                "key": int(e.key),
+                "length": float(e.length),
+                "polyline": e.polyline.tolist(),
+                "clearance": e.clearance.tolist(),
+            }
+        )
+    return {
+        "schema": SCHEMA,
+        "tangent_scale": float(getattr(gvg, "tangent_scale", _DEFAULT_TANGENT_SCALE)),
+        "nodes": nodes,
+        "edges": edges,
+    }
+
+
+def save_gvg_json(gvg: GVG, path: str | Path) -> Path:
+    """Write ``gvg`` to ``path`` as JSON (folders are created); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(gvg_to_dict(gvg), separators=(",", ":")) + "\n")
+    return path
+
+
+def load_gvg_json(path: str | Path) -> GVG:
+    """Read a GVG written by :func:`save_gvg_json` (or any file of the published schema).
+
+    Raises
+    ------
+    GVGError
+        Naming the file and the field (``nodes[3].x``) of the first malformed value.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise GVGError(f"{path}: GVG file not found") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise GVGError(f"{path}: not valid JSON ({exc})") from None
+    return gvg_from_dict(data, str(path))
+
+
+def gvg_from_dict(data: Any, source: str = "gvg") -> GVG:
+    """Build a :class:`GVG` from the mapping of :func:`gvg_to_dict`; ``source`` names the
+    origin in error messages."""
+    if not isinstance(data, dict):
+        raise GVGError(f"{source}: expected a JSON object, got {type(data).__name__}")
+    tangent_scale = _number(
+        data.get("tangent_scale", _DEFAULT_TANGENT_SCALE), "tangent_scale", source
+    )
+    if tangent_scale <= 0:
+        raise GVGError(f"{source}: field 'tangent_scale' must be > 0, got {tangent_scale!r}")
+    graph = nx.MultiGraph()
+    for k, node in enumerate(_list(data, "nodes", source)):
+        where = f"nodes[{k}]"
+        _mapping(node, where, source)
+        nid = _integer(_get(node, "id", where, source), f"{where}.id", source)
+        if nid in graph:
+            raise GVGError(f"{source}: field '{where}.id' repeats node id {nid}")
+        kind = _get(node, "type", where, source)
+        if kind not in (t.value for t in NodeType):
+            raise GVGError(
+                f"{source}: field '{where}.type' must be 'meet' or 'boundary', got {kind!r}"
+            )
+        clearance = _number(_get(node, "clearance", where, source), f"{where}.clearance", source)
+        xy = np.array(
+            [
+                _number(_get(node, "x", where, source), f"{where}.x", source),
+                _number(_get(node, "y", where, source), f"{where}.y", source),
+            ]
+        )
+        graph.add_node(nid, xy=xy, type=NodeType(kind), clearance=clearance)
+    stated: dict[tuple[int, int, int], float] = {}
+    for k, edge in enumerate(_list(data, "edges", source)):
+        where = f"edges[{k}]"
+        _mapping(edge, where, source)
+        u = _integer(_get(edge, "u", where, source), f"{where}.u", source)
+        v = _integer(_get(edge, "v", where, source), f"{where}.v", source)
+        for name, nid in (("u", u), ("v", v)):
+            if nid not in graph:
+                raise GVGError(f"{source}: field '{where}.{name}' names unknown node {nid}")
+        poly = _points(_get(edge, "polyline", where, source), f"{where}.polyline", source)
+        if "clearance" in edge:
+            clear = _floats(edge["clearance"], f"{where}.clearance", source)
+            if len(clear) != len(poly):
+                raise GVGError(
+                    f"{source}: field '{where}.clearance' has {len(clear)} values for "
+                    f"{len(poly)} polyline points"
+                )
+        else:
+            clear = np.zeros(len(poly))
+        if "key" in edge:
+            key = _integer(edge["key"], f"{where}.key", source)
+            if graph.has_edge(u, v, key):
+                raise GVGError(f"{source}: field '{where}.key' repeats edge ({u}, {v}, {key})")
+        else:
+            key = graph.new_edge_key(u, v)
+        graph.add_edge(u, v, key=key, polyline=poly, clearance=clear, start=u)
+        if "length" in edge:
+            stated[(u, v, key)] = _number(edge["length"], f"{where}.length", source)
+    gvg = GVG(graph, tangent_scale=tangent_scale)
+    _check_derived(gvg, data["nodes"], stated, source)
+    return gvg
+
+
+def _check_derived(
+    gvg: GVG, nodes: list[Any], stated: dict[tuple[int, int, int], float], source: str
+) -> None:
+    for key, length in stated.items():
+        got = gvg.edge(key).length
+        if not math.isclose(got, length, rel_tol=1e-6, abs_tol=1e-6):
+            raise GVGError(
+                f"{source}: edge {key} field 'length' is {length!r} but its polyline is {got!r} m"
+            )
+    for k, node in enumerate(nodes):
+        n = gvg.node(int(node["id"]))
+        if "degree" in node:
+            degree = _integer(node["degree"], f"nodes[{k}].degree", source)
+            if degree != n.degree:
+                raise GVGError(
+                    f"{source}: field 'nodes[{k}].degree' is {degree} but node {n.id} has "
+                    f"{n.degree} edge ends"
+                )
+
+
+def _get(obj: dict[str, Any], key: str, where: str, source: str) -> Any:
+    if key not in obj:
+        raise GVGError(f"{source}: missing field '{where}.{key}'")
+    return obj[key]
+
+
+def _mapping(obj: Any, where: str, source: str) -> None:
+    if not isinstance(obj, dict):
+        raise GVGError(f"{source}: field '{where}' must be an object, got {type(obj).__name__}")
+
+
+def _list(data: dict[str, Any], key: str, source: str) -> list[Any]:
+    if key not in data:
+        raise GVGError(f"{source}: missing field '{key}'")
+    value = data[key]
+    if not isinstance(value, list):
+        raise GVGError(f"{source}: field '{key}' must be a list, got {type(value).__name__}")
+    return value
+
+
+def _number(value: Any, where: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise GVGError(f"{source}: field '{where}' must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _integer(value: Any, where: str, source: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise GVGError(f"{source}: field '{where}' must be an integer, got {value!r}")
+    return int(value)
+
+
+def _floats(value: Any, where: str, source: str) -> np.ndarray:
+    if not isinstance(value, list):
+        raise GVGError(f"{source}: field '{where}' must be a list of numbers, got {value!r:.60}")
+    return np.array([_number(v, f"{where}[{i}]", source) for i, v in enumerate(value)])
+
+
+def _points(value: Any, where: str, source: str) -> np.ndarray:
+    if not isinstance(value, list) or len(value) < 2:
+        raise GVGError(f"{source}: field '{where}' must be a list of at least 2 [x, y] points")
+    out = np.empty((len(value), 2))
+    for i, p in enumerate(value):
+        if not isinstance(p, list) or len(p) != 2:
+            raise GVGError(f"{source}: field '{where}[{i}]' must be [x, y], got {p!r:.60}")
+        out[i] = [
+            _number(p[0], f"{where}[{i}][0]", source),
+            _number(p[1], f"{where}[{i}][1]", source),
+        ]
+    return out

@@ -1,0 +1,314 @@
+"""Tests of GVG extraction (hsslam.gvg.extract), its JSON I/O and its plot."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.distance import pdist
+
+from hsslam.errors import GVGError
+from hsslam.gvg import GVG, NodeType, extract_gvg, load_gvg_json, save_gvg_json
+from hsslam.world import OccupancyGrid, load_map, plus_world, ring_world, room_world, t_world
+from hsslam.world.grid import OCCUPIED, UNKNOWN
+
+MAPS = Path(__file__).resolve().parents[1] / ".." / "shared" / "maps"
+needs_maps = pytest.mark.skipif(not MAPS.is_dir(), reason=f"shared maps not found at {MAPS}")
+
+
+def _angles_deg(gvg: GVG, node: int) -> np.ndarray:
+    return np.degrees(gvg.node(node).edge_angles)
+
+
+def _angle_error_deg(got: np.ndarray, want: np.ndarray) -> float:
+    diff = (np.asarray(got) - np.asarray(want) + 180.0) % 360.0 - 180.0
+    return float(np.abs(diff).max())
+
+
+def _xy(gvg: GVG, ids: list[int] | None = None) -> np.ndarray:
+    return np.array([gvg.node(i).xy for i in (gvg.node_ids if ids is None else ids)])
+
+
+# --- analytic worlds ----------------------------------------------------------------------
+
+
+def test_plus_has_one_degree4_centre_node_with_axis_directions() -> None:
+    grid = plus_world(width=4.0, length=30.0, resolution=0.1)
+    gvg = extract_gvg(grid)
+    assert gvg.degree_counts() == {1: 4, 4: 1}
+    (centre,) = gvg.meet_nodes
+    assert np.linalg.norm(gvg.node(centre).xy) <= grid.resolution
+    assert _angle_error_deg(_angles_deg(gvg, centre), [-180.0, -90.0, 0.0, 90.0]) <= 2.0
+    # the arms end half a corridor width before the end walls (the dead-end fork)
+    ends = _xy(gvg, gvg.boundary_nodes)
+    assert np.allclose(np.sort(np.abs(ends).max(axis=1)), 13.0, atol=2 * grid.resolution)
+    assert gvg.is_connected()
+
+
+def test_t_has_one_degree3_node_at_the_three_obstacle_meet_point() -> None:
+    width = 4.0
+    gvg = extract_gvg(t_world(width=width, length=30.0, resolution=0.1))
+    assert gvg.degree_counts() == {1: 3, 3: 1}
+    (meet,) = gvg.meet_nodes
+    node = gvg.node(meet)
+    assert node.type is NodeType.MEET
+    # Equidistant to the bottom wall and the two corners: (0, w/8) with clearance 5w/8; the
+    # thinned skeleton passes within a few cells of it.
+    assert abs(node.xy[0]) <= 0.1
+    assert -0.1 <= node.xy[1] <= width / 8 + 0.1
+    assert _angle_error_deg(_angles_deg(gvg, meet), [-180.0, 0.0, 90.0]) <= 3.0
+
+
+def test_ring_is_one_cycle_held_by_one_degree2_node() -> None:
+    side = 30.0
+    gvg = extract_gvg(ring_world(width=4.0, length=side, resolution=0.1))
+    assert gvg.degree_counts() == {2: 1}
+    (edge,) = gvg.edges
+    assert edge.u == edge.v
+    assert gvg.node(edge.u).type is NodeType.MEET
+    # the centre line is a square of side 30 m; the corners are cut by less than 4 %
+    assert 0.96 * 4 * side <= edge.length <= 4 * side
+    assert np.allclose(edge.polyline[0], edge.polyline[-1])
+
+
+def test_room_is_one_axis_edge_between_two_boundary_nodes() -> None:
+    gvg = extract_gvg(room_world(width=8.0, length=12.0, resolution=0.1))
+    assert gvg.degree_counts() == {1: 2}
+    ends = _xy(gvg, gvg.boundary_nodes)
+    # the axis runs between the points half the width (4 m) from the end walls: x = +-2
+    assert np.allclose(np.sort(ends[:, 0]), [-2.0, 2.0], atol=0.15)
+    assert np.allclose(ends[:, 1], 0.0, atol=0.1)
+    assert gvg.edges[0].length == pytest.approx(4.0, abs=0.3)
+
+
+def test_unknown_cells_are_obstacles() -> None:
+    grid = plus_world(width=4.0, length=30.0, resolution=0.1)
+    cells = grid.cells.copy()
+    cells[cells == OCCUPIED] = UNKNOWN
+    gvg = extract_gvg(OccupancyGrid(cells, grid.resolution, grid.origin))
+    assert gvg.degree_counts() == {1: 4, 4: 1}
+
+
+def test_no_free_space_raises() -> None:
+    grid = OccupancyGrid(np.full((20, 20), OCCUPIED, dtype=np.int8), 0.1)
+    with pytest.raises(GVGError, match="no GVG edge"):
+        extract_gvg(grid)
+
+
+def test_bad_parameter_raises_naming_it() -> None:
+    with pytest.raises(GVGError, match="min_angle"):
+        extract_gvg(plus_world(), min_angle=4.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    width=st.floats(2.0, 6.0),
+    resolution=st.floats(0.08, 0.25),
+)
+def test_plus_property_centre_and_four_directions(width: float, resolution: float) -> None:
+    # corridors at least 12 cells wide, so that the skeleton resolves the crossing
+    width = max(width, 12 * resolution)
+    grid = plus_world(width=width, length=8 * width, resolution=resolution)
+    gvg = extract_gvg(grid)
+    assert gvg.degree_counts() == {1: 4, 4: 1}
+    (centre,) = gvg.meet_nodes
+    assert np.linalg.norm(gvg.node(centre).xy) <= 1.5 * resolution
+    assert _angle_error_deg(_angles_deg(gvg, centre), [-180.0, -90.0, 0.0, 90.0]) <= 2.0
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    dx=st.floats(-1000.0, 1000.0),
+    dy=st.floats(-1000.0, 1000.0),
+)
+def test_translating_the_origin_translates_the_graph(dx: float, dy: float) -> None:
+    base = t_world(width=3.0, length=20.0, resolution=0.1)
+    moved = OccupancyGrid(
+        base.cells, base.resolution, (base.origin[0] + dx, base.origin[1] + dy, 0.0)
+    )
+    a, b = extract_gvg(base), extract_gvg(moved)
+    assert a.degree_counts() == b.degree_counts()
+    assert np.allclose(_xy(b), _xy(a) + np.array([dx, dy]), atol=1e-6)
+    for ea, eb in zip(
+        sorted(a.edges, key=lambda e: (e.u, e.v)),
+        sorted(b.edges, key=lambda e: (e.u, e.v)),
+        strict=True,
+    ):
+        assert np.allclose(eb.polyline, ea.polyline + np.array([dx, dy]), atol=1e-6)
+    for i in a.node_ids:
+        # the same directions up to rounding (an angle at -pi may come back as +pi)
+        diff = a.node(i).edge_angles[:, None] - b.node(i).edge_angles[None, :]
+        wrapped = np.abs((diff + np.pi) % (2 * np.pi) - np.pi)
+        assert wrapped.min(axis=1).max() <= 1e-6
+
+
+def test_rough_wall_ripples_make_no_branches() -> None:
+    # A 6 m wide corridor whose walls recede by up to 1.5 m in steps (dents every 2 m): the
+    # plain skeleton grows a spur into every dent; the GVG is one straight edge.
+    res = 0.1
+    rng = np.random.default_rng(7)
+    rows, cols = 120, 400
+    free = np.zeros((rows, cols), dtype=bool)
+    free[30:90, 10:390] = True
+    for c0 in range(20, 380, 20):
+        for side in ("bottom", "top"):
+            depth = int(rng.integers(3, 16))
+            width = int(rng.integers(4, 12))
+            if side == "bottom":
+                free[30 - depth : 30, c0 : c0 + width] = True
+            else:
+                free[90 : 90 + depth, c0 : c0 + width] = True
+    gvg = extract_gvg(OccupancyGrid.from_free_mask(free, res))
+    assert gvg.degree_counts() == {1: 2}
+    (edge,) = gvg.edges
+    assert np.abs(edge.polyline[:, 1] - 6.0).max() <= 0.6
+
+
+# --- real maps ----------------------------------------------------------------------------
+
+
+def _node_spacing_ok(gvg: GVG) -> float:
+    """Smallest node distance over the smaller of the two clearances (>= 1: no node lies in
+    another's clearance disc, i.e. no cluster of nodes in one junction)."""
+    xy = _xy(gvg)
+    c = np.array([gvg.node(i).clearance for i in gvg.node_ids])
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return float((d / np.minimum.outer(c, c)).min())
+
+
+@needs_maps
+def test_warehouse032_rack_lattice() -> None:
+    grid = load_map(MAPS / "warehouse032" / "map.yaml")
+    gvg = extract_gvg(grid)
+    # 44 crossings, 40 T junctions, 32 dead ends at the map border (all 4 sides, 8 each);
+    # a plain skeleton splits two of the crossings into pairs of forks (42 / 44 / 32).
+    assert gvg.degree_counts() == {1: 32, 3: 40, 4: 44}
+    assert gvg.is_connected()
+    ends = _xy(gvg, gvg.boundary_nodes)
+    half = 20.0  # the map spans [-20, 20] m in x and y
+    assert np.all(np.abs(ends).max(axis=1) >= half - 1.0)
+    # corridors are 16 cells (1.07 m) wide; no two nodes are closer than that
+    assert pdist(_xy(gvg)).min() >= 16 * grid.resolution
+    assert _node_spacing_ok(gvg) >= 1.0
+
+
+@needs_maps
+def test_tb3_world_pillar_lattice_and_nothing_outside() -> None:
+    grid = load_map(MAPS / "tb3_world" / "map.yaml")
+    gvg = extract_gvg(grid)
+    # 3 x 3 pillars: 4 meet points between four pillars, 8 between two pillars and the wall
+    assert gvg.degree_counts() == {3: 8, 4: 4}
+    assert gvg.is_connected()
+    inner = [i for i in gvg.node_ids if gvg.node(i).degree == 4]
+    assert np.abs(_xy(gvg, inner)).max() <= 0.8
+    # every polyline point stays in the free arena, never in the unknown space outside
+    points = np.concatenate([e.polyline for e in gvg.edges])
+    assert grid.is_free(points).all()
+    assert np.abs(points).max() <= 2.5
+    assert pdist(_xy(gvg)).min() >= 1.0
+    assert _node_spacing_ok(gvg) >= 1.0
+
+
+@needs_maps
+def test_depot_connected_without_wall_spurs() -> None:
+    grid = load_map(MAPS / "depot" / "depot.yaml")
+    gvg = extract_gvg(grid)
+    assert gvg.is_connected()
+    assert gvg.boundary_nodes == []  # the rough scanned walls grow no dead ends
+    assert 30 <= len(gvg.meet_nodes) <= 45
+    assert _node_spacing_ok(gvg) >= 1.0
+    points = np.concatenate([e.polyline for e in gvg.edges])
+    assert grid.is_free(points).all()
+
+
+# --- JSON round trip ----------------------------------------------------------------------
+
+
+def _assert_same(a: GVG, b: GVG) -> None:
+    assert a.node_ids == b.node_ids
+    for i in a.node_ids:
+        na, nb = a.node(i), b.node(i)
+        assert np.array_equal(na.xy, nb.xy)
+        assert na.type is nb.type and na.clearance == nb.clearance
+        assert np.array_equal(na.edge_angles, nb.edge_angles)
+        assert [s.edge for s in na.slots] == [s.edge for s in nb.slots]
+    ea = {(e.u, e.v, e.key): e for e in a.edges}
+    eb = {(e.u, e.v, e.key): e for e in b.edges}
+    assert ea.keys() == eb.keys()
+    for k, e in ea.items():
+        assert np.array_equal(e.polyline, eb[k].polyline)
+        assert np.array_equal(e.clearance, eb[k].clearance)
+        assert e.length == eb[k].length
+
+
+@pytest.mark.parametrize("world", [plus_world, ring_world, t_world])
+def test_json_round_trip_is_equal(world, tmp_path: Path) -> None:
+    gvg = extract_gvg(world())
+    path = save_gvg_json(gvg, tmp_path / "gvg.json")
+    data = json.loads(path.read_text())
+    assert {"id", "x", "y", "type", "degree", "clearance", "edge_angles"} <= set(data["nodes"][0])
+    assert {"u", "v", "length", "polyline"} <= set(data["edges"][0])
+    _assert_same(gvg, load_gvg_json(path))
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field"),
+    [
+        (lambda d: d.pop("nodes"), "'nodes'"),
+        (lambda d: d["nodes"][0].__setitem__("x", "east"), "nodes[0].x"),
+        (lambda d: d["nodes"][1].__setitem__("type", "junction"), "nodes[1].type"),
+        (lambda d: d["edges"][0].__setitem__("u", 99), "edges[0].u"),
+        (lambda d: d["edges"][0].__setitem__("polyline", [[0.0, 0.0]]), "edges[0].polyline"),
+        (lambda d: d["edges"][0]["polyline"][1].__setitem__(0, None), "edges[0].polyline[1][0]"),
+        (lambda d: d["nodes"][0].__setitem__("degree", 7), "nodes[0].degree"),
+        (lambda d: d["edges"][0].__setitem__("length", 1e6), "'length'"),
+    ],
+)
+def test_malformed_json_names_file_and_field(mutate, field: str, tmp_path: Path) -> None:
+    path = save_gvg_json(extract_gvg(plus_world()), tmp_path / "gvg.json")
+    data = json.loads(path.read_text())
+    mutate(data)
+    path.write_text(json.dumps(data))
+    with pytest.raises(GVGError) as info:
+        load_gvg_json(path)
+    assert str(path) in str(info.value)
+    assert field in str(info.value)
+
+
+def test_not_json_raises(tmp_path: Path) -> None:
+    path = tmp_path / "gvg.json"
+    path.write_text("{nodes: ")
+    with pytest.raises(GVGError, match="not valid JSON"):
+        load_gvg_json(path)
+
+
+# --- plot ---------------------------------------------------------------------------------
+
+
+def test_plot_gvg_writes_a_png_of_the_world_extent(tmp_path: Path) -> None:
+    from PIL import Image
+
+    from hsslam.plot import plot_gvg
+
+    grid = t_world()
+    out = plot_gvg(grid, extract_gvg(grid), tmp_path / "gvg.png", title="T")
+    with Image.open(out) as img:
+        assert img.format == "PNG"
+        assert img.size[0] >= 800 and img.size[1] >= 400
+
+
+def test_plot_module_does_not_import_pyplot() -> None:
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    code = "import sys, hsslam.plot; print('matplotlib.pyplot' in sys.modules)"
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=root, check=True
+    )
+    assert out.stdout.strip() == "False"
