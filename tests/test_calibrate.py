@@ -158,7 +158,7 @@ def test_recalibrate_gives_true_motion_and_matching_covariance() -> None:
     rng = np.random.default_rng(5)
     res = pc_method(rnna_like_round_trips(5, TRUE, B, 0.0, 0.0, rng), B)
     poly = curved_edge(150.0, rng)
-    d_r, d_l, poses = wheels_along_polyline(poly, TRUE.E_b * B, 0.3, 1.0)
+    d_r, d_l, _ = wheels_along_polyline(poly, TRUE.E_b * B, 0.3, 1.0)
     m_r, m_l = encoder_readings(d_r, d_l, TRUE, 0.0, 0.0, rng)
     nominal = integrate(m_r, m_l, B)[-1]
     odo, cov = recalibrate(np.stack([m_r, m_l], axis=1), res, B)
@@ -264,3 +264,47 @@ def test_pc_method_beats_umbmark_on_the_same_robot() -> None:
     rms_pc = np.sqrt(np.mean(np.square(pc), axis=0))
     rms_um = np.sqrt(np.mean(np.square(um), axis=0))
     assert np.all(rms_pc < 0.5 * rms_um), (rms_pc, rms_um)
+
+
+# --- On the simulator: RNNA-like round trips on the default HSE (3.7 km, ~240 nodes) -------
+
+
+@pytest.fixture(scope="module")
+def default_hse():
+    from hsslam.gvg import extract_gvg
+    from hsslam.world.hse import hse
+
+    world = hse(seed=0)
+    return world, extract_gvg(world)
+
+
+def _sim_trips(default_hse, systematic, seed: int, n: int):
+    from hsslam.calibrate.rnna_trips import rnna_round_trips
+    from hsslam.robot import RobotParams, Simulator
+
+    world, gvg = default_hse
+    params = RobotParams.from_uncertainty(0.1, gvg, systematic=systematic, n_beams=8)
+    return rnna_round_trips(Simulator(world, gvg, params, seed=seed), n), params
+
+
+@pytest.mark.parametrize("systematic", [(1.02, 1.05), (1.0, 1.0)], ids=["Ed1.02_Eb1.05", "none"])
+def test_pc_method_on_simulator_default_hse(default_hse, systematic) -> None:
+    """u = 0.1 (RobotParams.from_uncertainty), the edges of one RNNA-like set of 20 round trips
+    on the default HSE (about 11 km), 5 seeds: E_d within 0.2 %, E_b within 1 %."""
+    E_d, E_b = systematic
+    for seed in SEEDS:
+        trips, params = _sim_trips(default_hse, systematic, seed, N_RNNA)
+        res = pc_method(trips, params.wheelbase)
+        assert res.n_round_trips == N_RNNA
+        assert abs(res.E_d / E_d - 1) < 0.002
+        assert abs(res.E_b / E_b - 1) < 0.01
+        assert abs(res.E_b - E_b) < 4 * res.E_b_se
+
+
+@pytest.mark.slow
+def test_k_from_50_edges_on_simulator(default_hse) -> None:
+    for seed in SEEDS:
+        trips, params = _sim_trips(default_hse, (1.02, 1.05), 50 + seed, 50)
+        res = pc_method(trips, params.wheelbase)
+        assert res.k_r == pytest.approx(params.k_r, rel=0.25)
+        assert res.k_l == pytest.approx(params.k_l, rel=0.25)
