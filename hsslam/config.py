@@ -47,8 +47,14 @@ class SLAMConfig(BaseModel):
         Re-calibrate odometry with the PC-method when RNNA completes a longer round trip.
     calibration_min_round_trips
         Round trips needed before the first calibration.
+    calibration_noise_round_trips
+        Round trips needed before the PC-method's random-error estimate (k_R, k_L) replaces
+        the prior one; fewer give too noisy an estimate of a variance.
     closure_chi2
         Undo a closure when the normalised chi-square of the graph after it exceeds this.
+    closure_iterations
+        Extra iSAM2 updates after a loop closure, so that the estimate converges before the next
+        association reads it.
     defer_ambiguous
         Keep a provisional node for an ambiguous arrival and decide when later evidence separates
         the hypotheses (otherwise an ambiguous arrival becomes a new node and is counted).
@@ -66,7 +72,9 @@ class SLAMConfig(BaseModel):
     scan_test: bool = True
     calibration: bool = True
     calibration_min_round_trips: int = Field(3, ge=1)
+    calibration_noise_round_trips: int = Field(30, ge=2)
     closure_chi2: float = Field(5.0, gt=0.0)
+    closure_iterations: int = Field(2, ge=0)
     defer_ambiguous: bool = True
     defer_ratio: float = Field(100.0, gt=1.0)
 

@@ -4,23 +4,20 @@ The SLAM re-integrates every traversal from its raw encoder increments with its 
 belief about the robot (nominal wheelbase, the PC-method's estimate of E_d and E_b, and the
 random-error coefficients k_R, k_L), so that a re-calibration can replace past factors.
 
-Why exponential coordinates. gtsam's ``BetweenFactorPose2`` models the error
-``Logmap(z^-1 x_i^-1 x_j)`` as Gaussian, i.e. the measurement's covariance lives in the tangent
-space of SE(2) at ``z`` (right perturbation). The odometry of a long edge under 20 %
-uncertainty is a banana in (x, y): heading errors of tens of degrees bend and shorten the end
-point. In additive (x, y, theta) coordinates a first-order covariance is a needle that misses
-the shortening, while in exponential coordinates the same first-order propagation is close to
-the true distribution (Long, Wolfe, Mashner and Chirikjian, "The banana distribution is
-Gaussian", RSS 2012). So the covariance is propagated on the group:
+Which covariance. gtsam's ``BetweenFactorPose2`` models ``Logmap(z^-1 x_i^-1 x_j)`` as
+Gaussian: the measurement covariance lives in the tangent space at ``z``. Two ways to get it
+were measured on 400 traversals of the default HSE (mean squared Mahalanobis distance of
+``Logmap(odometry^-1 truth)``, 3 if consistent; share beyond the 99.9 % chi-square bound,
+0.1 % if Gaussian):
 
-    T = U_1 U_2 ... U_N,   U_k = (ds_k cos(dth_k / 2), ds_k sin(dth_k / 2), dth_k)
+- first-order propagation on the group (:func:`lie_covariance`; the "banana is Gaussian in
+  exponential coordinates" idea of Long et al., RSS 2012): mean 9.5 at u = 0.05 and 13.1 at
+  u = 0.2, 15-21 % beyond the bound: over-confident;
+- the simulator's additive covariance with the second-order heading term
+  (:func:`hsslam.robot.covariance.odometry_covariance`), rotated into the tangent space:
+  mean 2.4 at both, 0.8 % beyond the bound.
 
-with each increment perturbed in its own frame, ``U_k Exp(B_k du_k)``, ``du_k`` the wheel noise
-of covariance ``diag(k_R |ds_R|, k_L |ds_L|)``. Moving all perturbations to the end,
-``T Exp(sum_k Ad(S_k^-1) B_k du_k)`` with ``S_k = U_{k+1} ... U_N`` the motion left after step
-``k``, gives ``Sigma = sum_k A_k B_k Q_k B_k^T A_k^T`` with ``A_k = Ad(T^-1 P_k)`` (``P_k`` the
-pose after step ``k``). One vectorised pass; ``tests/test_odometry.py`` checks it against
-Monte Carlo at u = 0.2.
+So the model uses the second, and :func:`lie_covariance` is kept for comparison.
 """
 
 from __future__ import annotations
@@ -29,13 +26,21 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from hsslam.associate.covariance import additive_to_local
+from hsslam.robot.covariance import odometry_covariance
 from hsslam.robot.kinematics import NO_ERROR, SystematicError, integrate, wrap_angle
 
 
 def lie_covariance(
     ds_r: np.ndarray, ds_l: np.ndarray, wheelbase: float, k_r: float, k_l: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """End pose and its covariance in gtsam's tangent space at the end pose.
+    """End pose and its first-order covariance propagated on SE(2), in gtsam's tangent space
+    at the end pose.
+
+    ``T = U_1 ... U_N`` with ``U_k = (ds_k cos(dth_k / 2), ds_k sin(dth_k / 2), dth_k)``; each
+    increment is perturbed in its own frame, ``U_k Exp(B_k du_k)``, and moving the
+    perturbations to the end gives ``Sigma = sum_k A_k B_k Q_k B_k^T A_k^T`` with
+    ``A_k = Ad(T^-1 P_k)`` (``P_k`` the pose after step ``k``).
 
     Parameters
     ----------
@@ -116,15 +121,20 @@ class OdometryModel:
     floor: tuple[float, float] = (1e-3, 1e-5)
 
     def relative_pose(self, encoders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Relative pose ``(x, y, theta)`` and tangent-space covariance of a traversal from
-        its raw ``(N, 2)`` encoder increments (right, left; nominal-parameter metres)."""
+        """Relative pose ``(x, y, theta)`` and its covariance in gtsam's tangent space at that
+        pose, from the raw ``(N, 2)`` encoder increments (right, left; nominal metres)."""
         encoders = np.asarray(encoders, dtype=float)
         ds_r, ds_l = self.systematic.encoder_to_actual(encoders[:, 0], encoders[:, 1])
-        pose, cov = lie_covariance(
-            ds_r, ds_l, self.wheelbase * self.systematic.E_b, self.k_r, self.k_l
+        pose, cov = odometry_covariance(
+            ds_r,
+            ds_l,
+            self.wheelbase * self.systematic.E_b,
+            self.k_r,
+            self.k_l,
+            second_order=True,
+            floor=self.floor,
         )
-        sxy, sth = self.floor
-        return pose, cov + np.diag([sxy**2, sxy**2, sth**2])
+        return pose, additive_to_local(cov, pose[2])
 
     def with_calibration(
         self, systematic: SystematicError, k_r: float | None = None, k_l: float | None = None

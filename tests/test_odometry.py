@@ -78,3 +78,29 @@ def test_model_applies_calibration_and_floor():
     c_r, c_l = SystematicError(1.02, 1.05).wheel_factors()
     assert pose2[2] == pytest.approx(10.0 * (c_r - c_l) / (0.5 * 1.05))
     assert cov2[2, 2] > cov[2, 2] and cal.k_r == 1e-4
+
+
+@pytest.mark.slow
+def test_model_is_consistent_on_simulated_traversals_at_twenty_percent():
+    """The factor covariance the SLAM uses, against the simulator's ground truth, in gtsam's
+    tangent space: mean squared Mahalanobis distance near 3 (chi-square, 3 dof)."""
+    from hsslam.gvg import extract_gvg
+    from hsslam.robot import RobotParams, Simulator
+    from hsslam.world import hse
+
+    grid = hse(size_m=1200.0, nodes=40, seed=1)
+    gvg = extract_gvg(grid)
+    params = RobotParams.from_uncertainty(0.2, gvg)
+    model = OdometryModel(params.wheelbase, k_r=params.k_r, k_l=params.k_l, floor=params.cov_floor)
+    sim = Simulator(grid, gvg, params, seed=5)
+    rng = np.random.default_rng(5)
+    d2 = []
+    for _ in range(300):
+        t = sim.traverse(int(rng.integers(sim.observe().degree)))
+        pose, cov = model.relative_pose(t.encoders)
+        assert np.allclose(pose, t.odometry)
+        e = np.asarray(gtsam.Pose2.Logmap(gtsam.Pose2(*pose).between(gtsam.Pose2(*t.truth.delta))))
+        d2.append(e @ np.linalg.solve(cov, e))
+    d2 = np.array(d2)
+    assert 2.0 < d2.mean() < 4.0
+    assert np.mean(d2 > 16.27) < 0.03  # the 99.9 % bound of chi-square(3)

@@ -1,0 +1,449 @@
+"""Runs and replays: the I/O around :class:`hsslam.slam.HSSLAM` (kept out of the algorithm).
+
+:func:`run` reads as its steps: build the world and its GVG, make the robot and the
+simulator, drive the SLAM live while logging every record, evaluate against ground truth,
+write the outputs. :func:`replay` feeds the SLAM from a run log instead of the simulator.
+
+Outputs in ``out``: ``summary.json``, ``associations.csv``, ``config.yaml``, ``run.mcap``
+(live runs), ``graph.g2o``, ``trajectory.tum`` and ``map.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hsslam import __version__
+from hsslam.config import SLAMConfig
+from hsslam.errors import GVGError, HSSLAMError, LogError
+from hsslam.eval.metrics import Arrival, RunMetrics, evaluate_run
+from hsslam.gvg import extract_gvg
+from hsslam.gvg.graph import GVG
+from hsslam.logs import RunLogWriter, check_map_reference, map_reference, read_run_log
+from hsslam.odometry import OdometryModel
+from hsslam.robot import RobotParams, Simulator
+from hsslam.robot.kinematics import SystematicError
+from hsslam.robot.records import Traversal
+from hsslam.slam import HSSLAM, SLAMError
+from hsslam.world import OccupancyGrid, hse, load_map
+
+#: A run stops after this many traversals per GVG edge even if nodes are still open (a map
+#: broken by a wrong association can make the strategy wander for ever).
+MAX_TRAVERSALS_PER_EDGE = 12
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """Which world: a ROS map file, or the generator's options (world seed ``seed``)."""
+
+    map: Path | None = None
+    size_m: float = 3700.0
+    nodes: int = 240
+    seed: int = 0
+    resolution: float | None = None
+
+    def reference(self) -> dict[str, Any]:
+        """The JSON reference written into a run log's header."""
+        if self.map is not None:
+            return map_reference(self.map)
+        ref: dict[str, Any] = {
+            "kind": "hse",
+            "size_m": self.size_m,
+            "nodes": self.nodes,
+            "seed": self.seed,
+        }
+        if self.resolution is not None:
+            ref["resolution"] = self.resolution
+        return ref
+
+    @classmethod
+    def from_reference(cls, ref: dict[str, Any], source: str) -> WorldSpec:
+        """Inverse of :meth:`reference`."""
+        kind = ref.get("kind")
+        if kind == "hse":
+            try:
+                return cls(
+                    None,
+                    float(ref["size_m"]),
+                    int(ref["nodes"]),
+                    int(ref["seed"]),
+                    None if ref.get("resolution") is None else float(ref["resolution"]),
+                )
+            except (KeyError, TypeError, ValueError) as exc:
+                raise LogError(f"{source}: header field 'world' is malformed ({exc})") from None
+        if kind == "map":
+            path = Path(str(ref.get("path", "")))
+            if not path.is_file():
+                raise LogError(
+                    f"{source}: header field 'world': map file '{path}' not found; pass --map"
+                )
+            check_map_reference(ref, path)
+            return cls(map=path)
+        raise LogError(f"{source}: header field 'world' has unknown kind {kind!r}")
+
+
+@dataclass
+class RunResult:
+    """What a run or replay produced."""
+
+    summary: dict[str, Any]
+    slam: HSSLAM
+    metrics: RunMetrics
+    truths: list[int]
+    out: Path
+    grid: OccupancyGrid
+    gvg: GVG
+    traversals: list[Traversal] = field(default_factory=list)
+
+
+def build_world(spec: WorldSpec) -> tuple[OccupancyGrid, GVG]:
+    """The grid and its GVG; a GVG that is empty or in pieces is refused (a SLAM run on it
+    could never close the map)."""
+    if spec.map is not None:
+        grid = load_map(spec.map)
+        name = str(spec.map)
+    else:
+        kwargs = {} if spec.resolution is None else {"resolution": spec.resolution}
+        grid = hse(size_m=spec.size_m, nodes=spec.nodes, seed=spec.seed, **kwargs)
+        name = f"hse(size_m={spec.size_m:g}, nodes={spec.nodes}, seed={spec.seed})"
+    gvg = extract_gvg(grid)
+    if len(gvg) == 0 or not gvg.edges:
+        raise GVGError(f"{name}: the GVG is empty (no corridor wide enough to follow)")
+    if not gvg.is_connected():
+        import networkx as nx
+
+        parts = nx.number_connected_components(gvg.graph)
+        raise GVGError(
+            f"{name}: the GVG is disconnected ({parts} components); a robot cannot map it"
+        )
+    return grid, gvg
+
+
+def slam_for(params: RobotParams, config: SLAMConfig, map_resolution: float = 0.0) -> HSSLAM:
+    """The SLAM as the robot's owner would set it up: nominal wheelbase, no systematic error
+    believed (it is estimated by the PC-method when present), the random-error coefficients
+    of the odometry preset known (the paper's assumption).
+
+    The simulated scan is cast on a grid, so a wall seen from two headings is sampled at
+    different points of its cell staircase: the scan test's range noise is the sensor's and
+    a quarter cell in quadrature (on the 2 m default world, sensor noise alone rejects a third
+    of true revisits; see the closing note of the end-to-end issue)."""
+    model = OdometryModel(
+        wheelbase=params.wheelbase,
+        systematic=SystematicError(),
+        k_r=params.k_r,
+        k_l=params.k_l,
+        floor=params.cov_floor,
+    )
+    scan_sigma = math.hypot(params.range_sigma, 0.25 * map_resolution)
+    return HSSLAM(config, model, angle_sigma=params.angle_sigma, range_sigma=scan_sigma)
+
+
+def _progress(total: int, enabled: bool, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total, disable=not enabled, desc=desc, unit="edge", leave=False, dynamic_ncols=True
+    )
+
+
+def run(
+    world: WorldSpec,
+    *,
+    uncertainty: float = 0.2,
+    seed: int = 0,
+    systematic: tuple[float, float] = (1.0, 1.0),
+    config: SLAMConfig | None = None,
+    out: Path,
+    progress: bool = True,
+) -> RunResult:
+    """A live run: simulate, map, log, evaluate, write outputs (see the module docstring)."""
+    config = config or SLAMConfig()
+    began = time.perf_counter()
+    grid, gvg = build_world(world)
+    params = RobotParams.from_uncertainty(uncertainty, gvg, systematic=systematic)
+    sim = Simulator(grid, gvg, params, seed=seed)
+    slam = slam_for(params, config, grid.resolution)
+    out.mkdir(parents=True, exist_ok=True)
+    header = {
+        "world": world.reference(),
+        "robot": params.to_dict(),
+        "seed": seed,
+        "extra": {"config": config.model_dump(mode="json"), "uncertainty": uncertainty},
+    }
+    start_node = sim.node
+    traversals: list[Traversal] = []
+    status = "complete"
+    limit = MAX_TRAVERSALS_PER_EDGE * len(gvg.edges)
+    with (
+        RunLogWriter(out / "run.mcap", header) as log,
+        _progress(2 * len(gvg.edges), progress, "mapping") as bar,
+    ):
+        first = sim.observe()
+        log.write_start(first)
+        slam.start(first)
+        while True:
+            move = slam.next_move()
+            if move is None:
+                break
+            if len(traversals) >= limit:
+                status = "step_limit"
+                break
+            t = sim.traverse(move)
+            log.write_traversal(t)
+            traversals.append(t)
+            try:
+                slam.process(t)
+            except SLAMError as exc:
+                status = f"diverged: {exc}"
+                break
+            bar.update(1)
+            bar.set_postfix(nodes=len(slam.belief), open=slam.belief.n_open())
+    return _finish(
+        slam,
+        traversals,
+        start_node,
+        gvg,
+        grid,
+        config,
+        out,
+        began,
+        {
+            "uncertainty": uncertainty,
+            "seed": seed,
+            "systematic": list(systematic),
+            "world": world.reference(),
+            "status": status,
+            "truncated_log": False,
+        },
+    )
+
+
+def replay(
+    log_path: Path,
+    *,
+    config: SLAMConfig | None = None,
+    out: Path,
+    map_path: Path | None = None,
+    progress: bool = True,
+) -> RunResult:
+    """Feed the SLAM from a run log (the robot's recorded moves), with the log's config or
+    ``config``; a log cut short replays up to its last complete record and says so."""
+    began = time.perf_counter()
+    log = read_run_log(log_path)
+    if log.header is None or log.start is None:
+        raise LogError(
+            f"{log_path}: {log.message or 'no header or start record'}; nothing to replay"
+        )
+    source = str(log_path)
+    ref = dict(log.header.world)
+    if map_path is not None:
+        if ref.get("kind") != "map":
+            raise LogError(
+                f"{source}: the log was recorded in a generated world ({ref}), not in map '{map_path}'"
+            )
+        check_map_reference(ref, map_path)
+        world = WorldSpec(map=map_path)
+    else:
+        world = WorldSpec.from_reference(ref, source)
+    grid, gvg = build_world(world)
+    params = RobotParams.from_dict(dict(log.header.robot))
+    if config is None:
+        stored = log.header.extra.get("config")
+        config = (
+            SLAMConfig.from_dict(stored, source=f"{source} header config")
+            if stored
+            else SLAMConfig()
+        )
+    slam = slam_for(params, config, grid.resolution)
+    slam.start(log.start)
+    status = "complete"
+    if log.traversals and log.traversals[0].truth is None:
+        raise LogError(f"{source}: the log has no ground truth topic; it cannot be evaluated")
+    start_node = log.traversals[0].truth.from_node if log.traversals else -1
+    done: list[Traversal] = []
+    with _progress(len(log.traversals), progress, "replay") as bar:
+        for t in log.traversals:
+            try:
+                slam.process(t)
+            except SLAMError as exc:
+                status = f"diverged: {exc}"
+                break
+            done.append(t)
+            bar.update(1)
+    if log.truncated:
+        status = f"truncated log: {log.message}"
+    extra = {
+        "replay_of": str(log_path),
+        "seed": log.header.seed,
+        "uncertainty": log.header.extra.get("uncertainty"),
+        "systematic": [params.systematic.E_d, params.systematic.E_b],
+        "world": ref,
+        "status": status,
+        "truncated_log": bool(log.truncated),
+    }
+    if start_node < 0:
+        start_node = gvg.node_ids[0]
+    return _finish(slam, done, start_node, gvg, grid, config, out, began, extra)
+
+
+def _finish(
+    slam: HSSLAM,
+    traversals: list[Traversal],
+    start_node: int,
+    gvg: GVG,
+    grid: OccupancyGrid,
+    config: SLAMConfig,
+    out: Path,
+    began: float,
+    extra: dict[str, Any],
+) -> RunResult:
+    truths = [t.truth.to_node for t in traversals]
+    arrivals = slam.state.arrivals[: len(traversals)]
+    metrics = evaluate_run(
+        arrivals,
+        truths,
+        start_node,
+        slam.map_edges(),
+        slam.belief.n_open() == 0,
+        slam.estimates(),
+        gvg,
+    )
+    summary = _summary(slam, metrics, gvg, traversals, config, time.perf_counter() - began, extra)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_outputs(slam, metrics, summary, truths, traversals, grid, gvg, config, out)
+    return RunResult(summary, slam, metrics, truths, out, grid, gvg, traversals)
+
+
+def _summary(
+    slam: HSSLAM,
+    metrics: RunMetrics,
+    gvg: GVG,
+    traversals: list[Traversal],
+    config: SLAMConfig,
+    wall: float,
+    extra: dict[str, Any],
+) -> dict[str, Any]:
+    times = np.array(slam.state.step_times_s) * 1000.0
+    a = metrics.associations
+    travel = float(sum(_true_length(t) for t in traversals))
+    return {
+        "gvg_nodes": len(gvg),
+        "gvg_edges": len(gvg.edges),
+        "mapped_nodes": len(slam.belief),
+        "arrivals": len(traversals),
+        "associations": {
+            "correct": a.correct,
+            "false_match": a.false_match,
+            "missed_match": a.missed_match,
+            "ambiguous": a.ambiguous,
+        },
+        "success_rate": metrics.success_rate,
+        "map_correct": metrics.map_correct,
+        "travel_length_m": travel,
+        "odometric_travel_m": slam.state.travel_m,
+        "max_open_nodes": max(slam.state.open_after_new, default=slam.belief.n_open()),
+        "open_nodes_after_new": slam.state.open_after_new,
+        "node_ate_m": metrics.node_ate_m,
+        "wall_time_s": wall,
+        "step_time_ms": {
+            "median": float(np.median(times)) if len(times) else math.nan,
+            "p95": float(np.percentile(times, 95)) if len(times) else math.nan,
+        },
+        "rejected_closures": slam.state.rejected_closures,
+        "calibrations": [vars(c) for c in slam.state.calibrations],
+        "odometry_model": {
+            "E_d": slam.odometry.systematic.E_d,
+            "E_b": slam.odometry.systematic.E_b,
+            "k_r": slam.odometry.k_r,
+            "k_l": slam.odometry.k_l,
+        },
+        "config": config.model_dump(mode="json"),
+        **extra,
+        "versions": _versions(),
+    }
+
+
+def _true_length(t: Traversal) -> float:
+    wheels = np.asarray(t.truth.wheels)
+    return float(np.abs(wheels.sum(axis=1)).sum() / 2.0)
+
+
+def _versions() -> dict[str, str]:
+    import gtsam
+    import networkx
+    import scipy
+
+    return {
+        "hsslam": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "networkx": networkx.__version__,
+        "gtsam": getattr(gtsam, "__version__", "4.3"),
+    }
+
+
+def _write_outputs(
+    slam: HSSLAM,
+    metrics: RunMetrics,
+    summary: dict[str, Any],
+    truths: list[int],
+    traversals: list[Traversal],
+    grid: OccupancyGrid,
+    gvg: GVG,
+    config: SLAMConfig,
+    out: Path,
+) -> None:
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
+    config.to_yaml(out / "config.yaml")
+    _write_associations(out / "associations.csv", slam.state.arrivals[: len(truths)], truths)
+    slam.graph.write_g2o(out / "graph.g2o")
+    from hsslam.backend.tum import write_tum
+
+    traj = slam.trajectory()
+    write_tum(out / "trajectory.tum", traj, list(range(len(traj))))
+    from hsslam.plot import plot_run
+
+    start_pose = (
+        traversals[0].truth.start_pose
+        if traversals
+        else np.array([*gvg.node(gvg.node_ids[0]).xy, 0.0])
+    )
+    plot_run(grid, gvg, slam, np.asarray(start_pose), out / "map.png", summary=summary)
+
+
+def _write_associations(path: Path, arrivals: list[Arrival], truths: list[int]) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "through_unexplored", "outcome", "map_node", "true_node", "candidates"])
+        for a, true in zip(arrivals, truths, strict=True):
+            cands = ";".join(f"{k}={v}" for k, v in a.candidates.items())
+            w.writerow(
+                [a.step, str(a.through_unexplored).lower(), a.outcome, a.map_node, true, cands]
+            )
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+__all__ = ["HSSLAMError", "RunResult", "WorldSpec", "build_world", "replay", "run", "slam_for"]
