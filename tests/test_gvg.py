@@ -226,6 +226,25 @@ def test_depot_connected_without_wall_spurs() -> None:
     assert grid.is_free(points).all()
 
 
+# --- the default hyper-symmetric world -----------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_default_hse_meet_count_connected_and_spaced(seed: int) -> None:
+    from hsslam.world.hse import hse, hse_layout
+
+    layout = hse_layout(seed=seed)
+    gvg = extract_gvg(hse(seed=seed))
+    requested = 240
+    assert abs(len(gvg.meet_nodes) - requested) <= 0.1 * requested
+    assert len(gvg.meet_nodes) == layout.expected_meet_nodes
+    assert len(gvg.boundary_nodes) == layout.expected_boundary_nodes
+    assert gvg.is_connected()
+    assert pdist(_xy(gvg)).min() >= layout.street_width
+    assert set(gvg.degree_counts()) <= {1, 3, 4}
+
+
 # --- JSON round trip ----------------------------------------------------------------------
 
 
