@@ -294,7 +294,8 @@ def pc_method(
     n_rows = len(e)
     dof = max(n_rows - 2, 1)
     k_mean = float(np.sum(e**2) / dof)
-    _check_outliers(e, rows.trip, outlier_p)
+    if len(trips) >= 3:  # a robust noise level needs a few round trips to compare
+        _check_outliers(e, rows.trip, outlier_p)
 
     jac = fit.jac[:n_rows] if shape_weight > 0 else fit.jac
     try:
