@@ -1,0 +1,137 @@
+"""MLDA: the multi-layered data association of an arrival through an unexplored edge.
+
+Layers, in order (the paper's section V): for every candidate (open node with an unexplored
+slot), the deterministic test gives zero or more alignments (hypotheses); each hypothesis is
+kept when its odometry p-value exceeds ``gamma_o`` and then when its scan p-value exceeds
+``gamma_s``. The scan test runs only on hypotheses that passed the odometry test (it is the
+more expensive one, and the less discriminative in a hyper-symmetric world). No hypothesis
+left: a new node; one: a match (loop closure); more: ambiguous.
+
+Counting. A hypothesis is a (node, alignment) pair. Two alignments of one node (a symmetric
+crossing seen with headings 90 degrees apart) are two hypotheses, because they map the slots
+differently and a wrong slot map corrupts the map as surely as a wrong node: both passing is
+ambiguous, not a match.
+
+Thresholds. A true closure is rejected by the odometry layer with probability ``gamma_o``
+(if the covariances are right), which creates a duplicate node and breaks the map; a wrong
+candidate is accepted when it falls inside the gate ``d2 < chi2.isf(gamma_o, 3)``. At the
+paper's scale (about 240 closures per run) ``gamma_o = 0.01`` would miss about 2.4 closures per
+run, while going from 0.01 to 1e-4 only widens the gate from 3.4 to 4.6 sigma. So the default is
+``gamma_o = 1e-4`` (0.02 expected misses per run, and some margin for first-order covariances
+at 20 % odometry noise being too small); wrong candidates that then pass are reported as
+ambiguous, which a deferred decision (:mod:`hsslam.associate.hypotheses`) resolves. The scan
+layer mainly removes geometrically different nodes, and its model (a fitted offset, 10 %
+trimming) is rougher than the odometry's, so ``gamma_s = 1e-3``.
+
+The function is pure: it reads the candidates and calls ``odometry`` (which may read the
+backend), and changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+from hsslam.associate.deterministic import deterministic_alignments
+from hsslam.associate.odometry import OdometryTest
+from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
+from hsslam.associate.scan import scan_probability
+from hsslam.robot.records import Observation
+
+DEFAULT_GAMMA_O = 1e-4
+DEFAULT_GAMMA_S = 1e-3
+
+
+def _probability(name: str, value: float) -> float:
+    if not (math.isfinite(value) and 0.0 <= value < 1.0):
+        raise AssociationError(f"{name}: must be a probability in [0, 1), got {value!r}")
+    return float(value)
+
+
+def mlda(
+    obs: Observation,
+    candidates: Iterable[Candidate],
+    odometry: OdometryTest,
+    *,
+    angle_tol: float,
+    sigma_range: float,
+    gamma_o: float = DEFAULT_GAMMA_O,
+    gamma_s: float = DEFAULT_GAMMA_S,
+    sigma_offset: float = 0.25,
+    sigma_heading: float = 0.05,
+    use_scan: bool = True,
+) -> Decision:
+    """Associate an arrival observation with one of the candidate nodes, or with a new node.
+
+    Parameters
+    ----------
+    obs
+        The arrival observation (``arrival_index`` set).
+    candidates
+        Open map nodes with their signatures and unexplored slots.
+    odometry
+        ``odometry(node, alignment) -> (d2, p_value)``, e.g. a
+        :class:`~hsslam.associate.odometry.GraphOdometryTest` of this traversal.
+    angle_tol
+        Deterministic angle tolerance (radians), see
+        :func:`~hsslam.associate.deterministic.angle_tolerance`.
+    sigma_range
+        Range noise of one beam (metres).
+    gamma_o, gamma_s
+        Odometry and scan p-value thresholds (a hypothesis passes when p > gamma).
+    sigma_offset, sigma_heading
+        Scan-test priors on the sensor offset (metres) and heading error (radians).
+    use_scan
+        Run the scan layer (off: every odometry survivor passes it, ``p_scan`` NaN).
+
+    Returns
+    -------
+    Decision
+        ``passing`` is sorted by increasing ``d2`` (most likely first).
+    """
+    gamma_o = _probability("gamma_o", gamma_o)
+    gamma_s = _probability("gamma_s", gamma_s)
+    cands = list(candidates)
+    nodes = [c.node for c in cands]
+    if len(set(nodes)) != len(nodes):
+        raise AssociationError(f"candidates: node ids must be distinct, got {nodes}")
+    det: list[Hypothesis] = []
+    for cand in cands:
+        for alignment in deterministic_alignments(obs, cand.signature, angle_tol, cand.entry_slots):
+            det.append(Hypothesis(cand.node, alignment, math.nan, math.nan))
+    odo: list[tuple[Hypothesis, Candidate]] = []
+    by_node = {c.node: c for c in cands}
+    for hyp in det:
+        d2, p = odometry(hyp.node, hyp.alignment)
+        if p > gamma_o:
+            odo.append(
+                (Hypothesis(hyp.node, hyp.alignment, float(d2), float(p)), by_node[hyp.node])
+            )
+    passing: list[Hypothesis] = []
+    for hyp, cand in odo:
+        if not use_scan:
+            passing.append(hyp)
+            continue
+        p_scan = scan_probability(
+            obs.scan,
+            hyp.alignment.heading,
+            cand.signature.scan,
+            sigma_range,
+            sigma_offset=sigma_offset,
+            sigma_heading=sigma_heading,
+        )
+        if p_scan > gamma_s:
+            passing.append(Hypothesis(hyp.node, hyp.alignment, hyp.d2, hyp.p_odometry, p_scan))
+    passing.sort(key=lambda h: h.d2)
+    counts = {
+        "candidates": len(cands),
+        "deterministic": len(det),
+        "odometry": len(odo),
+        "scan": len(passing),
+        "nodes": len({h.node for h in passing}),
+    }
+    if not passing:
+        return Decision("new", None, (), counts)
+    if len(passing) == 1:
+        return Decision("match", (passing[0].node, passing[0].alignment), tuple(passing), counts)
+    return Decision("ambiguous", None, tuple(passing), counts)

@@ -1,0 +1,103 @@
+"""MLDA's odometry test: does the measured traversal agree with the map's estimate?
+
+The test is the backend's Mahalanobis gate (:func:`hsslam.backend.mahalanobis_gate`): with
+``z`` the measured pose of candidate node ``j``'s frame in departure node ``i``'s frame and
+``R`` its local covariance, ``e = Logmap(z^-1 * x_i^-1 x_j)``, ``S = H J H^T + R`` (``J`` the
+6x6 joint marginal of ``x_i, x_j``), ``d2 = e^T S^-1 e`` and the p-value is the chi-square(3)
+survival function of ``d2``. This module adds the self-loop case (``i == j``, where the
+prediction is the identity with no uncertainty) and a callable that closes over one traversal,
+which is what :func:`hsslam.associate.mlda` consumes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from scipy.stats import chi2
+
+from hsslam.associate.covariance import relative_measurement
+from hsslam.associate.records import Alignment
+from hsslam.backend import PoseGraph
+
+#: ``odo(candidate_node, alignment) -> (d2, p_value)``.
+OdometryTest = Callable[[int, Alignment], tuple[float, float]]
+
+
+def odometry_probability(
+    graph: PoseGraph, i: int, j: int, z: gtsam.Pose2, cov: np.ndarray
+) -> tuple[float, float]:
+    """Squared Mahalanobis distance and chi-square(3) p-value of ``z`` against the graph.
+
+    Parameters
+    ----------
+    graph
+        The pose graph (read only).
+    i, j
+        Departure node and candidate node ids.
+    z
+        Measured pose of ``j``'s frame in ``i``'s frame (metres, radians).
+    cov
+        3x3 covariance of ``z`` in gtsam's local convention (see
+        :func:`hsslam.associate.covariance.relative_measurement`).
+    """
+    if i == j:
+        # A self-loop edge: x_i^-1 x_i is the identity whatever the estimate.
+        e = np.asarray(gtsam.Pose2.Logmap(z.inverse()), dtype=float)
+        d2 = float(e @ np.linalg.solve(np.asarray(cov, dtype=float), e))
+        return d2, float(chi2.sf(d2, 3))
+    gate = graph.mahalanobis_gate(i, j, z, cov)
+    return gate.d2, gate.p_value
+
+
+@dataclass(frozen=True, eq=False)
+class GraphOdometryTest:
+    """The odometry test of one traversal against every candidate, over a ``PoseGraph``.
+
+    Attributes
+    ----------
+    graph
+        The pose graph (never modified).
+    depart_node
+        Map node the traversal left from.
+    depart_heading
+        Robot heading in that node's frame when it left (radians).
+    odometry, covariance
+        ``Traversal.odometry`` and ``Traversal.covariance`` (additive, departure frame).
+    depart_heading_var, arrive_heading_var
+        Variances (rad^2) of the departure heading and of an alignment's fitted heading.
+
+    Calling it with ``(candidate, alignment)`` returns ``(d2, p_value)``.
+    """
+
+    graph: PoseGraph
+    depart_node: int
+    depart_heading: float
+    odometry: np.ndarray
+    covariance: np.ndarray
+    depart_heading_var: float = 0.0
+    arrive_heading_var: float = 0.0
+
+    def measurement(self, alignment: Alignment) -> tuple[gtsam.Pose2, np.ndarray]:
+        """``(z, R)`` of the candidate's frame in the departure node's frame."""
+        return relative_measurement(
+            self.odometry,
+            self.covariance,
+            self.depart_heading,
+            alignment.heading,
+            self.depart_heading_var,
+            self.arrive_heading_var,
+        )
+
+    def __call__(self, candidate: int, alignment: Alignment) -> tuple[float, float]:
+        z, r = self.measurement(alignment)
+        return odometry_probability(self.graph, self.depart_node, candidate, z, r)
+
+
+def gaussian_log_likelihood(d2: float, cov: np.ndarray) -> float:
+    """``log N(e; 0, S)`` from ``d2 = e^T S^-1 e`` and ``S`` (for comparing hypotheses)."""
+    sign, logdet = np.linalg.slogdet(2.0 * math.pi * np.asarray(cov, dtype=float))
+    return float(-0.5 * d2 - 0.5 * logdet) if sign > 0 else -math.inf

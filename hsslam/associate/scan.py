@@ -1,0 +1,311 @@
+"""MLDA's scan test: is the arrival scan the stored scan of the candidate node?
+
+Model. Under the hypothesis "same place, robot heading ``h`` in the node frame", the arrival
+scan's end points, placed in the node frame by the pose ``(dx, dy, h + dtheta)``, lie on the
+surfaces the stored scan saw. ``d = (dx, dy, dtheta)`` is a small unknown offset of the arrival
+sensor pose from the stored one (the robot stops at the meet point only to within a cell or
+so, and the fitted heading is noisy) with a zero-mean Gaussian prior
+``P = diag(sigma_offset^2, sigma_offset^2, sigma_heading^2)``. Each arrival point is compared
+with its nearest stored point along that point's surface normal (point-to-line, as in ICP), so
+that beams at grazing incidence on a long wall, where ranges change fast with the pose, cost
+nothing for sliding along the wall. The normal residual's variance is
+``sigma_range^2 ((n . u_arrival)^2 + (n . u_stored)^2) + (sigma_range / 2)^2`` (both points are
+noisy along their beams; the floor stands for the local line fit).
+
+Free space. Ranges of ``inf`` or ``>= max_range`` are "no return". A beam with no return in one
+scan must see no return, or a far one, in the other: where the other scan has a return at
+``r < 0.8 max_range`` on this beam and on both neighbours (so not at an edge of an opening),
+the beam gets the residual ``(0.8 max_range - r) / (sqrt(2) sigma_range)`` (far returns are
+mostly at grazing incidence, where a small offset changes the range by metres). This is what separates
+a T from a plus, or from a node whose street is closed off.
+
+Statistic. ``d`` is fitted by Gauss-Newton with re-association, trimming in each round the
+fraction ``trim`` of residuals that fit worst, and ``T = sum of kept squared normalised
+residuals + d^T P^-1 d``. In the linear Gaussian model without trimming ``T ~ chi-square(n)``
+(the fitted offset and its prior term give back the three dof it absorbs). With trimming,
+``T`` is the sum of the smallest ``(1 - trim) n`` of ``n`` chi-square(1) variables, with mean
+``n E[X 1{X < q}]`` and variance ``n Var(min(X, q))`` (``q`` the ``1 - trim`` quantile; the
+asymptotic variance of a trimmed sum is that of the winsorised variable); the p-value comes from
+the chi-square matched to those two moments. So the returned probability is *the probability,
+if this is the same place, of a trimmed misfit at least this large*. Trimming makes it robust
+to up to ``trim * n`` outlier beams of any size (people, beams at depth discontinuities).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import chi2
+
+from hsslam.associate.records import TWO_PI, AssociationError
+from hsslam.robot.records import Scan
+
+#: Fewer valid beams than this: the scan test has no evidence and returns p = 1.
+MIN_BEAMS = 8
+#: A return closer than this fraction of max_range conflicts with a no-return beam.
+FREE_REACH = 0.8
+#: Radius (metres) of the neighbourhood of stored returns fitted as a local line.
+SURFACE_RADIUS = 0.5
+#: Floor of a residual's standard deviation, in units of sigma_range (local line-fit error).
+FLOOR = 0.2
+
+
+@dataclass(frozen=True)
+class ScanTest:
+    """Outcome of :func:`scan_test`.
+
+    Attributes
+    ----------
+    p_value
+        Probability in [0, 1] of a trimmed misfit at least ``statistic`` if it is the same
+        place (1 when fewer than ``MIN_BEAMS`` beams could be compared).
+    statistic
+        Trimmed sum of squared normalised residuals plus the offset prior term.
+    beams
+        Residuals compared: arrival returns (point-to-line) plus free-space conflicts.
+    kept
+        Residuals left after trimming.
+    offset
+        Fitted ``(dx, dy, dtheta)`` of the arrival sensor pose from the stored one, node frame
+        (metres, radians).
+    """
+
+    p_value: float
+    statistic: float
+    beams: int
+    kept: int
+    offset: tuple[float, float, float]
+
+
+def _beam_angles(scan: Scan) -> np.ndarray:
+    return scan.angle_min + scan.angle_increment * np.arange(len(scan.ranges))
+
+
+def _clipped(scan: Scan, name: str) -> np.ndarray:
+    r = np.asarray(scan.ranges, dtype=float).reshape(-1)
+    if not (math.isfinite(scan.max_range) and scan.max_range > 0.0):
+        raise AssociationError(f"{name}.max_range: must be finite and > 0, got {scan.max_range!r}")
+    if not (math.isfinite(scan.angle_increment) and scan.angle_increment > 0.0):
+        raise AssociationError(
+            f"{name}.angle_increment: must be finite and > 0, got {scan.angle_increment!r}"
+        )
+    if np.any(np.isnan(r)) or np.any(r < 0.0):
+        raise AssociationError(f"{name}.ranges: must be >= 0 or inf, got NaN or negative values")
+    return np.minimum(r, scan.max_range)
+
+
+def _trimmed_moments(trim: float) -> tuple[float, float]:
+    """Mean and variance of one term of a chi-square(1) sum trimmed at its ``1 - trim``
+    quantile (per beam)."""
+    if trim <= 0.0:
+        return 1.0, 2.0
+    q = float(chi2.ppf(1.0 - trim, 1))
+    # x f_1(x) = f_3(x) and x^2 f_1(x) = 3 f_5(x) for chi-square densities.
+    mean = float(chi2.cdf(q, 3))
+    winsor_mean = mean + q * trim
+    winsor_sq = 3.0 * float(chi2.cdf(q, 5)) + q * q * trim
+    return mean, winsor_sq - winsor_mean**2
+
+
+def _points(ranges: np.ndarray, angles: np.ndarray, hit: np.ndarray) -> np.ndarray:
+    return np.stack([ranges[hit] * np.cos(angles[hit]), ranges[hit] * np.sin(angles[hit])], 1)
+
+
+@dataclass(frozen=True)
+class _Surface:
+    """Local line fits of the stored returns (node frame), one row per return: unit normal,
+    anchor (the fitted points' centroid), and the line's prediction variance factors, per unit
+    range variance: ``offset_var`` (the anchor's) and ``slope_var`` (the normal's, per square
+    metre of distance along the line from the anchor)."""
+
+    normals: np.ndarray
+    anchors: np.ndarray
+    offset_var: np.ndarray
+    slope_var: np.ndarray
+
+
+def _surface(q: np.ndarray, dirs: np.ndarray, radius: float) -> _Surface:
+    """Fit a line to the returns within ``radius`` metres of each stored return ``q``, on the
+    side (earlier or later beams) that is straighter, so that a fit never straddles a corner.
+    Fitting a neighbourhood rather than two neighbouring beams matters: at short range
+    neighbouring beams are closer together than the range noise."""
+    tree = cKDTree(q)
+    size = len(q)
+    normals = np.empty_like(q)
+    anchors = q.copy()
+    offset_var = np.ones(size)
+    slope_var = np.ones(size)
+    for m, nb in enumerate(tree.query_ball_point(q, radius)):
+        nb = np.asarray(nb, dtype=np.intp)
+        offset = (nb - m + size // 2) % size - size // 2
+        best = None
+        for side in (nb[offset <= 0], nb[offset >= 0]):
+            if len(side) < 3:
+                continue
+            pts = q[side]
+            centre = pts.mean(axis=0)
+            vals, vecs = np.linalg.eigh(np.cov((pts - centre).T))
+            if best is None or vals[0] < best[0]:
+                best = (vals[0], vecs[:, 0], centre, side)
+        if best is not None:
+            _, n, centre, side = best
+            t = (q[side] - centre) @ np.array([-n[1], n[0]])
+            # Each return's noise along the normal is its range noise times |n . u|.
+            v = float(np.mean((dirs[side] @ n) ** 2))
+            normals[m], anchors[m] = n, centre
+            offset_var[m] = v / len(side)
+            slope_var[m] = v / max(float(t @ t), 1e-12)
+        else:
+            # Sparse returns (far, grazing): the neighbouring returns span a long baseline.
+            t = q[min(m + 1, size - 1)] - q[max(m - 1, 0)]
+            norm = math.hypot(t[0], t[1])
+            normals[m] = (-t[1] / norm, t[0] / norm) if norm > 1e-9 else dirs[m]
+            offset_var[m] = float(dirs[m] @ normals[m]) ** 2
+            slope_var[m] = 2.0 / max(norm * norm, 1e-12)
+    return _Surface(normals, anchors, offset_var, slope_var)
+
+
+def _blocked(
+    ranges: np.ndarray, hit: np.ndarray, start: float, inc: float, full: bool, angles: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For directions ``angles``: whether the scan has a return on the nearest beam and both
+    its neighbours, and that beam's range."""
+    m = ranges.size
+    idx = np.rint(np.mod(angles - start, TWO_PI) / inc).astype(np.intp)
+    if full:
+        idx %= m
+        lo, hi = (idx - 1) % m, (idx + 1) % m
+        inside = np.ones(idx.shape, dtype=bool)
+    else:
+        inside = idx < m
+        idx = np.minimum(idx, m - 1)
+        lo, hi = np.maximum(idx - 1, 0), np.minimum(idx + 1, m - 1)
+    return inside & hit[idx] & hit[lo] & hit[hi], ranges[idx]
+
+
+def scan_test(
+    obs_scan: Scan,
+    heading: float,
+    sig_scan: Scan,
+    sigma_range: float,
+    *,
+    sigma_offset: float = 0.25,
+    sigma_heading: float = 0.05,
+    trim: float = 0.05,
+    iterations: int = 6,
+) -> ScanTest:
+    """Compare an arrival scan with a node's stored scan under a hypothesised heading.
+
+    Parameters
+    ----------
+    obs_scan
+        The arrival scan, robot frame.
+    heading
+        Hypothesised robot heading in the node frame (radians), e.g. ``Alignment.heading``.
+    sig_scan
+        The node's stored scan, node frame.
+    sigma_range
+        Range noise of one beam (metres).
+    sigma_offset
+        Prior standard deviation of the position offset between the two sensor poses (metres;
+        about the cell size of the map the GVG was extracted from).
+    sigma_heading
+        Prior standard deviation of the heading error of ``heading`` (radians).
+    trim
+        Fraction of residuals (those that fit worst) left out, in ``[0, 0.5)``.
+    iterations
+        Gauss-Newton rounds (each re-associates and re-trims).
+
+    Returns
+    -------
+    ScanTest
+        See the module docstring for what ``p_value`` is.
+    """
+    for name, value in (
+        ("sigma_range", sigma_range),
+        ("sigma_offset", sigma_offset),
+        ("sigma_heading", sigma_heading),
+    ):
+        if not (math.isfinite(value) and value > 0.0):
+            raise AssociationError(f"{name}: must be finite and > 0, got {value!r}")
+    if not 0.0 <= trim < 0.5:
+        raise AssociationError(f"trim: must be in [0, 0.5), got {trim!r}")
+    sr, sa = _clipped(sig_scan, "sig_scan"), _beam_angles(sig_scan)
+    orr, oa = _clipped(obs_scan, "obs_scan"), _beam_angles(obs_scan)
+    s_hit = sr < sig_scan.max_range * (1.0 - 1e-9)
+    o_hit = orr < obs_scan.max_range * (1.0 - 1e-9)
+    s_full = sr.size * sig_scan.angle_increment >= TWO_PI * (1.0 - 1e-6)
+    o_full = orr.size * obs_scan.angle_increment >= TWO_PI * (1.0 - 1e-6)
+    q = _points(sr, sa, s_hit)
+    if q.shape[0] < MIN_BEAMS or np.count_nonzero(o_hit) < MIN_BEAMS:
+        return ScanTest(1.0, 0.0, 0, 0, (0.0, 0.0, 0.0))
+    s_dirs = np.stack([np.cos(sa[s_hit]), np.sin(sa[s_hit])], axis=1)
+    surf = _surface(q, s_dirs, SURFACE_RADIUS)
+    tree = cKDTree(q)
+    p_robot = _points(orr, oa, o_hit)
+    o_miss_angles, s_miss_angles = oa[~o_hit], sa[~s_hit]
+    sigma_free = math.sqrt(2.0) * sigma_range
+    floor2 = (FLOOR * sigma_range) ** 2
+    prior_info = np.diag([sigma_offset**-2, sigma_offset**-2, sigma_heading**-2])
+    d = np.zeros(3)
+
+    def residuals(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised residuals and their Jacobian (rows: points, then free-space beams)."""
+        th = heading + d[2]
+        c, s = math.cos(th), math.sin(th)
+        w = p_robot @ np.array([[c, s], [-s, c]])  # rotated into the node frame
+        _, nearest = tree.query(w + d[:2])
+        n = surf.normals[nearest]
+        rel = w + d[:2] - surf.anchors[nearest]
+        e = np.sum(n * rel, axis=1)
+        along = n[:, 0] * rel[:, 1] - n[:, 1] * rel[:, 0]
+        u = w / np.maximum(np.linalg.norm(w, axis=1), 1e-12)[:, None]
+        line_var = surf.offset_var[nearest] + surf.slope_var[nearest] * along**2
+        sig = np.sqrt(sigma_range**2 * (np.sum(n * u, 1) ** 2 + line_var) + floor2)
+        jac = np.stack([n[:, 0], n[:, 1], n[:, 0] * -w[:, 1] + n[:, 1] * w[:, 0]], axis=1)
+        # Free space: no return on one side, a clear return on the other.
+        blk_s, r_s = _blocked(
+            sr, s_hit, sig_scan.angle_min, sig_scan.angle_increment, s_full, o_miss_angles + th
+        )
+        blk_o, r_o = _blocked(
+            orr, o_hit, obs_scan.angle_min, obs_scan.angle_increment, o_full, s_miss_angles - th
+        )
+        # Returns in the last FREE_MARGIN of the range are mostly grazing ones, whose range a
+        # small offset changes by metres: only a clear return conflicts with free space.
+        free = np.concatenate(
+            [
+                FREE_REACH * sig_scan.max_range - r_s[blk_s],
+                FREE_REACH * obs_scan.max_range - r_o[blk_o],
+            ]
+        )
+        free = free[free > 0.0]
+        z = np.concatenate([e / sig, free / sigma_free])
+        jac = np.vstack([jac / sig[:, None], np.zeros((free.size, 3))])
+        return z, jac
+
+    for _ in range(max(1, iterations)):
+        z, jac = residuals(d)
+        keep = np.argsort(z * z, kind="stable")[: z.size - math.floor(trim * z.size)]
+        jk = jac[keep]
+        # Gauss-Newton on the trimmed residuals plus the prior, from the current offset.
+        step = np.linalg.solve(jk.T @ jk + prior_info, -(jk.T @ z[keep]) - prior_info @ d)
+        d = d + step
+    z, _ = residuals(d)
+    n = z.size
+    kept = n - math.floor(trim * n)
+    stat = float(np.sum(np.sort(z * z)[:kept]) + d @ prior_info @ d)
+    mean1, var1 = _trimmed_moments(trim)
+    mean, var = n * mean1, n * var1
+    scale, dof = var / (2.0 * mean), 2.0 * mean * mean / var
+    p = float(chi2.sf(stat / scale, dof))
+    return ScanTest(p, stat, n, kept, (float(d[0]), float(d[1]), float(d[2])))
+
+
+def scan_probability(
+    obs_scan: Scan, heading: float, sig_scan: Scan, sigma_range: float, **kwargs: float
+) -> float:
+    """The p-value of :func:`scan_test` (same arguments): a probability in [0, 1]."""
+    return scan_test(obs_scan, heading, sig_scan, sigma_range, **kwargs).p_value
