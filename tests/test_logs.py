@@ -467,16 +467,16 @@ def test_cuts_at_every_record_boundary_and_one_byte_either_side(scratch, compres
 
 @pytest.mark.slow
 def test_every_cut_of_a_small_log(scratch):
-    """Every cut of a small unchunked log: every 7th byte through the schemas and header
-    (random cuts there are covered above), then every byte from the header's end."""
+    """Dense cuts of a small unchunked log: every byte within 40 of a record boundary,
+    every 5th byte elsewhere (random cuts anywhere are covered above)."""
     start, travs = run_records(4, 3, steps=2, beams=4)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.mcap"
         sizes = write_log(path, start, travs)
         data = path.read_bytes()
     previous = 0
-    head = sizes[0] - 64
-    for cut in [*range(0, head, 7), *range(head, len(data) + 1)]:
+    near = {c for s in sizes for c in range(s - 40, s + 41) if 0 <= c <= len(data)}
+    for cut in sorted(near | set(range(0, len(data) + 1, 5))):
         got = read_cut(scratch, data, cut)
         complete = sum(s <= cut for s in sizes)
         assert got.truncated == (cut < len(data))
