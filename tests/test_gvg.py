@@ -146,26 +146,88 @@ def test_translating_the_origin_translates_the_graph(dx: float, dy: float) -> No
         assert wrapped.min(axis=1).max() <= 1e-6
 
 
-def test_rough_wall_ripples_make_no_branches() -> None:
-    # A 6 m wide corridor whose walls recede by up to 1.5 m in steps (dents every 2 m): the
-    # plain skeleton grows a spur into every dent; the GVG is one straight edge.
-    res = 0.1
-    rng = np.random.default_rng(7)
-    rows, cols = 120, 400
-    free = np.zeros((rows, cols), dtype=bool)
+def _rough_corridor(seed: int) -> OccupancyGrid:
+    """A corridor 6 m wide (y in [3, 9] m) and 38 m long at 0.1 m whose walls have a dent
+    every 2 m on each side, 0.3-1.5 m deep and 0.4-1.1 m wide (each would grow a spur of the
+    plain skeleton)."""
+    rng = np.random.default_rng(seed)
+    free = np.zeros((120, 400), dtype=bool)
     free[30:90, 10:390] = True
     for c0 in range(20, 380, 20):
         for side in ("bottom", "top"):
             depth = int(rng.integers(3, 16))
             width = int(rng.integers(4, 12))
+            c = c0 + int(rng.integers(0, 8))
             if side == "bottom":
-                free[30 - depth : 30, c0 : c0 + width] = True
+                free[30 - depth : 30, c : c + width] = True
             else:
-                free[90 : 90 + depth, c0 : c0 + width] = True
-    gvg = extract_gvg(OccupancyGrid.from_free_mask(free, res))
+                free[90 : 90 + depth, c : c + width] = True
+    return OccupancyGrid.from_free_mask(free, 0.1)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_rough_wall_ripples_make_no_branches(seed: int) -> None:
+    gvg = extract_gvg(_rough_corridor(seed))
     assert gvg.degree_counts() == {1: 2}
     (edge,) = gvg.edges
-    assert np.abs(edge.polyline[:, 1] - 6.0).max() <= 0.6
+    assert np.abs(edge.polyline[:, 1] - 6.0).max() <= 0.8
+    assert edge.length == pytest.approx(38.0 - 6.0, abs=1.5)
+
+
+def test_square_room_has_no_gvg() -> None:
+    # all four corner bisectors meet in the centre: no point sees two distinct walls
+    with pytest.raises(GVGError, match="no GVG edge"):
+        extract_gvg(room_world(width=8.0, length=8.0001, resolution=0.1))
+
+
+def test_min_clearance_closes_narrow_passages() -> None:
+    # two rooms joined by a 0.6 m door: a GVG edge through it until min_clearance > 0.3 m
+    free = np.zeros((100, 200), dtype=bool)
+    free[10:90, 10:95] = True
+    free[10:90, 105:190] = True
+    free[47:53, 95:105] = True
+    grid = OccupancyGrid.from_free_mask(free, 0.1)
+    through = extract_gvg(grid)
+    assert through.is_connected()
+    xs = np.concatenate([e.polyline[:, 0] for e in through.edges])
+    assert xs.min() < 9.0 and xs.max() > 11.0
+    left_only = extract_gvg(grid, min_clearance=0.35)
+    xs = np.concatenate([e.polyline[:, 0] for e in left_only.edges])
+    assert (xs < 9.6).all() or (xs > 10.4).all()
+
+
+def test_map_yaw_rotates_the_graph() -> None:
+    base = t_world(width=3.0, length=20.0, resolution=0.1)
+    x0, y0, _ = base.origin
+    yaw = np.pi / 2
+    rotated = OccupancyGrid(base.cells, base.resolution, (-y0, x0, yaw))
+    a, b = extract_gvg(base), extract_gvg(rotated)
+    rot = np.array([[0.0, -1.0], [1.0, 0.0]])
+    assert a.degree_counts() == b.degree_counts()
+    got = np.sort(_xy(b), axis=0)
+    want = np.sort(_xy(a) @ rot.T, axis=0)
+    assert np.allclose(got, want, atol=1e-6)
+
+
+@needs_maps
+def test_largest_only_false_keeps_the_free_pockets() -> None:
+    grid = load_map(MAPS / "depot" / "depot.yaml")
+    every = extract_gvg(grid, largest_only=False)
+    main = extract_gvg(grid)
+    assert not every.is_connected()
+    assert len(every) > len(main)
+    import networkx as nx
+
+    # the kept component is the one of largest total length, with the same counts
+    best = max(
+        nx.connected_components(every.graph),
+        key=lambda c: sum(
+            d["polyline"].shape[0] for *_, d in every.graph.subgraph(c).edges(data=True)
+        ),
+    )
+    sub = every.graph.subgraph(best)
+    assert sorted(d for _, d in sub.degree()) == sorted(main.node(i).degree for i in main.node_ids)
 
 
 # --- real maps ----------------------------------------------------------------------------
