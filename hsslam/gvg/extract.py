@@ -9,9 +9,11 @@ The pipeline (each step its own module):
 2. Pixels with clearance below ``min_clearance`` are dropped (no passage that narrow).
 3. :mod:`hsslam.gvg.pixelgraph`: junction clusters become nodes, the pixel paths between them
    edges.
-4. :mod:`hsslam.gvg.prune`: free ends are cut back to pixels that see two distinct obstacles
-   (separation angle >= ``min_angle``), short spurs go, degree-2 points dissolve, forks closer
-   than their clearance merge into one meet node; repeated until stable.
+4. :mod:`hsslam.gvg.prune`: a dead end keeps only its part, from its meet node on, that sees
+   two distinct obstacles (separation angle >= ``min_angle``); dead ends that do not reach
+   out of their junction go; degree-2 points dissolve; forks closer than their clearance
+   merge into one meet node; repeated until stable (removing a spur can turn a junction into
+   a pass-through point, whose merged edge can then be a spur).
 5. The pixel chains become world-frame polylines (lightly smoothed) and the
    :class:`~hsslam.gvg.graph.GVG` is built.
 
@@ -25,6 +27,10 @@ Conventions
   edges (the two walls of a corner are one obstacle seen at 90 degrees), so a rectangular room
   gives one edge along its long axis between two boundary nodes that sit half the room's
   width from the end walls (a square room gives nothing).
+- A meet node sits on the skeleton pixel of largest clearance in its junction; that is the
+  true meet point for a crossing, and within a few cells of it for a T (whose meet point,
+  equidistant to the far wall and the two corners, lies w/8 off the through corridor's
+  centre line for corridors w wide, where a thinned skeleton puts the junction).
 - Node ids are assigned in order of position (lowest y first, then lowest x).
 - Clearances are distances to the nearest obstacle cell's edge, to about half a cell.
 """
@@ -83,19 +89,21 @@ def extract_gvg(
         Radians. A point is equidistant to two *distinct* obstacles when its nearest obstacle
         points lie at least this far apart in direction, seen from the point. Facing walls are
         at pi, a concave corner's bisector at pi/2, the ripples of a rough wall far below; the
-        default (120 degrees) keeps corridors and drops corner bisectors and ripples. Only the
-        free ends of the skeleton are cut back by it, so no through edge is ever broken.
+        default (120 degrees) keeps corridors and drops corner bisectors and ripples. Only
+        dead ends are cut by it (from the first run of three non-distinct pixels past half
+        their meet node's clearance), so no through edge is ever broken.
     min_branch_length
-        Metres. A dead-end edge shorter than this is removed. Default: 4 cells.
+        Metres. A dead end is kept only when it reaches at least this far beyond its meet
+        node's clearance circle (``length - clearance(meet node)``). Default: 4 cells.
     spur_ratio
-        A dead-end edge must also reach ``spur_ratio`` times the clearance of its meet node
-        beyond that node's clearance circle (length >= (1 + spur_ratio) * clearance), so that
-        dents in a wall give no branch; 1.0 keeps every dead end at least as deep as the
-        junction is wide.
+        ... and at least ``spur_ratio`` times its own end clearance beyond it, so that dents
+        in a wall give no branch: with 1.0 an alcove is a dead end when it is at least as
+        deep as it is wide.
     merge_ratio
-        Two meet nodes joined by an edge shorter than ``merge_ratio`` times the sum of their
-        clearances are merged into one (at the point of largest clearance between them); a
-        self-loop shorter than ``merge_ratio`` times twice its node's clearance is dropped.
+        Two meet nodes joined by an edge shorter than ``merge_ratio`` times the smaller of
+        their clearances (each lies in the other's clearance disc) are merged into one, at the
+        point of largest clearance between them; a self-loop shorter than ``merge_ratio``
+        times twice its node's clearance is dropped.
     smooth
         Moving-average window (points) applied to the polyline interiors to remove the
         staircase of the pixel chain (lengths of diagonal edges are otherwise ~5 % long);

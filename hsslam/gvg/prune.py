@@ -4,14 +4,14 @@ Each step is one rule; :func:`prune` repeats them until nothing changes, because
 spur can turn a junction into a pass-through point, whose two edges then merge into one that
 may itself be a spur. All lengths and clearances are in cells here.
 
-- :func:`trim_ends`: a free end is cut back to the last pixel that sees two distinct
+- :func:`trim_ends`: a dead end keeps its part, from its meet node on, that sees two distinct
   obstacles (the ripples of a rough wall and the bisectors of concave corners go).
-- :func:`remove_spurs`: a dead-end edge at a meet node that does not reach out of the
-  junction by ``spur_ratio`` times the junction's clearance (or is shorter than
-  ``min_branch``) goes, shortest first.
+- :func:`remove_spurs`: a dead end that reaches beyond its meet node's clearance circle by
+  less than ``min_branch`` or ``spur_ratio`` times its own end clearance goes, shortest
+  first.
 - :func:`dissolve_degree2`: a node with exactly two edge ends is not a node; its edges merge.
 - :func:`contract_short`: two meet nodes joined by an edge shorter than ``merge_ratio`` times
-  the sum of their clearances are one junction (a thinned crossing splits into two forks).
+  the smaller of their clearances are one junction (a thinned crossing splits into two forks).
 - :func:`remove_small_loops`: a self-loop shorter than ``merge_ratio`` times twice its node's
   clearance goes round no obstacle worth a loop.
 """
@@ -33,9 +33,10 @@ def trim_ends(g: PixelGraph, distinct: np.ndarray, run: int = 3) -> bool:
     """Cut the free ends of the skeleton down to their part on the GVG.
 
     A dead end attached to a meet node keeps its pixels from the node up to the first run of
-    ``run`` consecutive non-distinct pixels outside the node's core (:data:`JUNCTION_CORE`): past it the skeleton is no longer equidistant to
-    two distinct obstacles, so whatever lies beyond (the far part of a corner bisector, a
-    crack at its tip) is not connected to the GVG. An edge with two free ends (a room's axis)
+    ``run`` consecutive non-distinct pixels outside the node's core (:data:`JUNCTION_CORE`):
+    past it the skeleton is no longer equidistant to two distinct obstacles, so whatever lies
+    beyond (the far part of a corner bisector, a crack at its tip) is not connected to the
+    GVG. An edge with two free ends (a room's axis)
     is cut from each end to where a run of ``run`` distinct pixels begins. Runs shorter than
     ``run`` are pixel noise.
     """
@@ -92,7 +93,7 @@ def _distinct_prefix(flags: np.ndarray, run: int) -> int:
 
 
 def remove_spurs(g: PixelGraph, spur_ratio: float, min_branch: float) -> bool:
-    """Remove dead-end edges that do not reach out of their junction, shortest first."""
+    """Remove dead ends that do not reach out of their junction, shortest first."""
     spurs = []
     for n in g.node_pix:
         if g.degree(n) == 1:
