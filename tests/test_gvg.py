@@ -337,6 +337,40 @@ def test_json_round_trip_is_equal(world, tmp_path: Path) -> None:
     _assert_same(gvg, load_gvg_json(path))
 
 
+_coord = st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def _random_gvg(draw: st.DrawFn) -> GVG:
+    import networkx as nx
+
+    n = draw(st.integers(1, 5))
+    graph = nx.MultiGraph()
+    for i in range(n):
+        graph.add_node(
+            i,
+            xy=np.array([draw(_coord), draw(_coord)]),
+            type=draw(st.sampled_from([NodeType.MEET, NodeType.BOUNDARY])),
+            clearance=draw(st.floats(0.0, 50.0)),
+        )
+    for _ in range(draw(st.integers(1, 6))):
+        u, v = draw(st.integers(0, n - 1)), draw(st.integers(0, n - 1))
+        k = draw(st.integers(2, 6))
+        poly = np.array([[draw(_coord), draw(_coord)] for _ in range(k)])
+        clear = np.array([draw(st.floats(0.0, 50.0)) for _ in range(k)])
+        graph.add_edge(u, v, polyline=poly, clearance=clear, start=u)
+    return GVG(graph, tangent_scale=draw(st.floats(0.1, 5.0)))
+
+
+@settings(max_examples=50, deadline=None)
+@given(gvg=_random_gvg())
+def test_json_round_trip_property(gvg: GVG, tmp_path_factory: pytest.TempPathFactory) -> None:
+    path = tmp_path_factory.mktemp("gvg") / "gvg.json"
+    back = load_gvg_json(save_gvg_json(gvg, path))
+    _assert_same(gvg, back)
+    assert back.tangent_scale == gvg.tangent_scale
+
+
 @pytest.mark.parametrize(
     ("mutate", "field"),
     [

@@ -11,8 +11,9 @@ the node's edges, counter-clockwise (its slot order). ``polyline`` is ``[[x, y],
 node ``u`` to node ``v``; ``clearance`` its per-point clearance (metres). ``key``, the edge
 ``clearance`` and ``tangent_scale`` go beyond the project's published schema and make the
 round trip lossless; a file without them loads too (key by order, clearance zero, default
-tangent scale). ``degree``, ``length`` and ``edge_angles`` are derived and are checked on load
-against what the polylines give.
+tangent scale). ``degree``, ``length`` and ``edge_angles`` are derived from the polylines:
+on load ``degree`` and ``length`` are checked against them, and ``edge_angles`` are measured
+again (the stored ones serve readers of the file that do not measure).
 
 Floats are written with Python's shortest round-tripping repr, so save then load returns
 equal arrays bit for bit.
