@@ -455,13 +455,17 @@ def test_scan_same_place_is_robust_to_a_few_outliers():
 
 
 @pytest.mark.parametrize("other", ["T_closed", "T_merged", "plus"])
-def test_scan_different_geometry_fails(other):
+@pytest.mark.parametrize("stored_is_t", [True, False])
+def test_scan_different_geometry_fails(other, stored_is_t):
+    # Both ways round: the stored node may be the T or the other one (a wall where the stored
+    # scan saw an open street, and an open street where it saw a wall).
     rng = np.random.default_rng(9)
-    for _ in range(20):
-        stored = stored_scan(WORLDS["T"], rng)
-        scan, est = arrival_scan(WORLDS[other], rng)
+    here, there = ("T", other) if stored_is_t else (other, "T")
+    for _ in range(15):
+        stored = stored_scan(WORLDS[here], rng)
+        scan, est = arrival_scan(WORLDS[there], rng)
         got = scan_test(scan, est, stored, 0.05)
-        assert got.p_value < 1e-6, (other, got)
+        assert got.p_value < 1e-6, (here, there, got)
 
 
 def test_scan_wrong_heading_of_a_symmetric_node_fails_and_offset_is_recovered():

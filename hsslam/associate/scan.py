@@ -8,16 +8,24 @@ so, and the fitted heading is noisy) with a zero-mean Gaussian prior
 ``P = diag(sigma_offset^2, sigma_offset^2, sigma_heading^2)``. Each arrival point is compared
 with its nearest stored point along that point's surface normal (point-to-line, as in ICP), so
 that beams at grazing incidence on a long wall, where ranges change fast with the pose, cost
-nothing for sliding along the wall. The normal residual's variance is
-``sigma_range^2 ((n . u_arrival)^2 + (n . u_stored)^2) + (sigma_range / 2)^2`` (both points are
-noisy along their beams; the floor stands for the local line fit).
+nothing for sliding along the wall; a return farther from every stored return than their local
+spacing (plus 0.2 m) is off the stored surface, and the excess distance adds to its residual.
+Each stored return's surface is a line fitted to the returns within 0.5 m on its straighter
+side (earlier or later beams, so a fit never straddles a corner). The residual's variance is
+``sigma_range^2 ((n . u_arrival)^2 + V_line) + (0.2 sigma_range)^2``: the arrival return's range
+noise along the normal, the fitted line's prediction variance at that point (anchor plus slope
+terms of a least-squares line, from the stored returns' noise along the normal) and a floor.
+Measured on synthetic T / plus scans this variance is somewhat too large (untrimmed, zero
+offset: mean squared normalised residual 0.7-0.9 instead of 1), so the p-values are
+conservative: close to 1 for the same place rather than uniform.
 
 Free space. Ranges of ``inf`` or ``>= max_range`` are "no return". A beam with no return in one
 scan must see no return, or a far one, in the other: where the other scan has a return at
 ``r < 0.8 max_range`` on this beam and on both neighbours (so not at an edge of an opening),
 the beam gets the residual ``(0.8 max_range - r) / (sqrt(2) sigma_range)`` (far returns are
-mostly at grazing incidence, where a small offset changes the range by metres). This is what separates
-a T from a plus, or from a node whose street is closed off.
+mostly at grazing incidence, where a small offset changes the range by metres). Together
+with the off-surface excess, this is what separates a T from a plus, or from a node whose
+street is closed off.
 
 Statistic. ``d`` is fitted by Gauss-Newton with re-association, trimming in each round the
 fraction ``trim`` of residuals that fit worst, and ``T = sum of kept squared normalised
@@ -47,6 +55,8 @@ from hsslam.robot.records import Scan
 MIN_BEAMS = 8
 #: A return closer than this fraction of max_range conflicts with a no-return beam.
 FREE_REACH = 0.8
+#: Margin (metres) beyond the stored returns' spacing within which an arrival return may lie.
+REACH_MARGIN = 0.2
 #: Radius (metres) of the neighbourhood of stored returns fitted as a local line.
 SURFACE_RADIUS = 0.5
 #: Floor of a residual's standard deviation, in units of sigma_range (local line-fit error).
@@ -244,6 +254,11 @@ def scan_test(
         return ScanTest(1.0, 0.0, 0, 0, (0.0, 0.0, 0.0))
     s_dirs = np.stack([np.cos(sa[s_hit]), np.sin(sa[s_hit])], axis=1)
     surf = _surface(q, s_dirs, SURFACE_RADIUS)
+    # How far from its nearest stored return an arrival return may lie and still be on the
+    # surface that return saw: about the spacing of the stored returns there (the smaller of
+    # the two gaps, so that a depth jump next to a return does not count), plus a margin.
+    gaps = np.linalg.norm(np.diff(q, axis=0, append=q[:1]), axis=1)
+    reach = 0.6 * np.minimum(gaps, np.roll(gaps, 1)) + REACH_MARGIN
     tree = cKDTree(q)
     p_robot = _points(orr, oa, o_hit)
     o_miss_angles, s_miss_angles = oa[~o_hit], sa[~s_hit]
@@ -257,10 +272,13 @@ def scan_test(
         th = heading + d[2]
         c, s = math.cos(th), math.sin(th)
         w = p_robot @ np.array([[c, s], [-s, c]])  # rotated into the node frame
-        _, nearest = tree.query(w + d[:2])
+        dist, nearest = tree.query(w + d[:2])
         n = surf.normals[nearest]
         rel = w + d[:2] - surf.anchors[nearest]
         e = np.sum(n * rel, axis=1)
+        # Off the end of the stored surface (a wall across an arm the stored scan saw open,
+        # whose points lie on the extension of a corner's line): the excess distance counts.
+        e = np.copysign(np.hypot(e, np.maximum(dist - reach[nearest], 0.0)), e)
         along = n[:, 0] * rel[:, 1] - n[:, 1] * rel[:, 0]
         u = w / np.maximum(np.linalg.norm(w, axis=1), 1e-12)[:, None]
         line_var = surf.offset_var[nearest] + surf.slope_var[nearest] * along**2
