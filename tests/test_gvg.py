@@ -288,6 +288,12 @@ def test_depot_connected_without_wall_spurs() -> None:
     assert grid.is_free(points).all()
 
 
+@needs_maps
+def test_extraction_is_deterministic() -> None:
+    grid = load_map(MAPS / "depot" / "depot.yaml")
+    _assert_same(extract_gvg(grid), extract_gvg(grid))
+
+
 # --- the default hyper-symmetric world -----------------------------------------------------
 
 
