@@ -120,6 +120,36 @@ def test_plus_property_centre_and_four_directions(width: float, resolution: floa
     assert _angle_error_deg(_angles_deg(gvg, centre), [-180.0, -90.0, 0.0, 90.0]) <= 2.0
 
 
+def _rotated_plus(theta: float, width: float, resolution: float) -> OccupancyGrid:
+    """Two corridors ``width`` m wide crossing at the origin, turned by ``theta`` radians."""
+    half = 4.0 * width + 1.0
+    n = int(np.ceil(2 * half / resolution))
+    n += n % 2
+    c = (np.arange(n) + 0.5) * resolution - n * resolution / 2
+    x, y = np.meshgrid(c, c)
+    u = np.cos(theta) * x + np.sin(theta) * y
+    v = -np.sin(theta) * x + np.cos(theta) * y
+    arm = 4.0 * width
+    free = ((np.abs(v) < width / 2) & (np.abs(u) < arm)) | (
+        (np.abs(u) < width / 2) & (np.abs(v) < arm)
+    )
+    start = -n * resolution / 2
+    return OccupancyGrid.from_free_mask(free, resolution, (start, start, 0.0))
+
+
+@settings(max_examples=20, deadline=None)
+@given(theta=st.floats(0.0, np.pi / 2), width=st.floats(2.5, 5.0))
+def test_oblique_plus_property_centre_and_four_directions(theta: float, width: float) -> None:
+    # staircase walls at any angle: still one crossing at the origin, arms along theta + k pi/2
+    gvg = extract_gvg(_rotated_plus(theta, width, 0.1))
+    assert gvg.degree_counts() == {1: 4, 4: 1}
+    (centre,) = gvg.meet_nodes
+    assert np.linalg.norm(gvg.node(centre).xy) <= 0.15
+    want = np.degrees(theta) + np.array([0.0, 90.0, 180.0, 270.0])
+    diff = (_angles_deg(gvg, centre)[:, None] - want[None, :] + 180.0) % 360.0 - 180.0
+    assert np.abs(diff).min(axis=1).max() <= 2.5
+
+
 @settings(max_examples=25, deadline=None)
 @given(
     dx=st.floats(-1000.0, 1000.0),
@@ -149,11 +179,12 @@ def test_translating_the_origin_translates_the_graph(dx: float, dy: float) -> No
 def _rough_corridor(seed: int) -> OccupancyGrid:
     """A corridor 6 m wide (y in [3, 9] m) and 38 m long at 0.1 m whose walls have a dent
     every 2 m on each side, 0.3-1.5 m deep and 0.4-1.1 m wide (each would grow a spur of the
-    plain skeleton)."""
+    plain skeleton), except near the two ends (where a slot next to the end wall makes a
+    true GVG edge from the dead end's fork to the slot's rim)."""
     rng = np.random.default_rng(seed)
     free = np.zeros((120, 400), dtype=bool)
     free[30:90, 10:390] = True
-    for c0 in range(20, 380, 20):
+    for c0 in range(60, 340, 20):
         for side in ("bottom", "top"):
             depth = int(rng.integers(3, 16))
             width = int(rng.integers(4, 12))

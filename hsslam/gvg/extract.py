@@ -143,7 +143,7 @@ def extract_gvg(
     sk = skeleton_pixels(grid.free)
     keep = sk.clearance >= params.min_clearance / res
     g = trace_skeleton(sk.mask, sk.rc, keep, sk.clearance)
-    distinct = sk.angle >= params.min_angle
+    distinct = sk.distinct(params.min_angle)
     prune(
         g,
         distinct,

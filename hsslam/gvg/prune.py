@@ -8,7 +8,7 @@ may itself be a spur. All lengths and clearances are in cells here.
   obstacles (the ripples of a rough wall and the bisectors of concave corners go).
 - :func:`remove_spurs`: a dead end that reaches beyond its meet node's clearance circle by
   less than ``min_branch`` or ``spur_ratio`` times its own end clearance goes, shortest
-  first.
+  first; so does a lone segment shorter than ``min_branch``.
 - :func:`dissolve_degree2`: a node with exactly two edge ends is not a node; its edges merge.
 - :func:`contract_short`: two meet nodes joined by an edge shorter than ``merge_ratio`` times
   the smaller of their clearances are one junction (a thinned crossing splits into two forks).
@@ -104,6 +104,13 @@ def remove_spurs(g: PixelGraph, spur_ratio: float, min_branch: float) -> bool:
         if e not in g.edges or g.degree(n) != 1:
             continue
         j = g.other(e, n)
+        if g.degree(j) == 1:
+            # a lone segment (a room's axis): kept unless shorter than min_branch
+            if length < min_branch:
+                g.remove_node(n)
+                g.remove_node(j)
+                changed = True
+            continue
         if g.degree(j) < 3:
             continue
         reach = length - g.node_clearance(j)

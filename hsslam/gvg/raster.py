@@ -26,6 +26,11 @@ from skimage.morphology import skeletonize
 #: two cells, because a thinned skeleton may sit a cell off the exact medial axis.
 RADIUS: int = 2
 
+#: How far (in clearances of the pixel) the distinctness test walks away from the nearest
+#: obstacle, and in how many samples.
+WALK: float = 0.3
+WALK_SAMPLES: int = 6
+
 
 @dataclass(frozen=True, eq=False)
 class SkeletonPixels:
@@ -42,12 +47,20 @@ class SkeletonPixels:
         (centre distance minus half a cell).
     angle
         ``(P,)`` separation angle in radians (see the module docstring).
+    walk_angle
+        ``(P,)`` the separation angle met walking up to :data:`WALK` clearances away from
+        the nearest obstacle.
     """
 
     mask: np.ndarray
     rc: np.ndarray
     clearance: np.ndarray
     angle: np.ndarray
+    walk_angle: np.ndarray
+
+    def distinct(self, min_angle: float) -> np.ndarray:
+        """``(P,)`` whether each pixel sees two distinct obstacles."""
+        return np.maximum(self.angle, self.walk_angle) >= min_angle
 
 
 def skeleton_pixels(free: np.ndarray) -> SkeletonPixels:
@@ -79,4 +92,22 @@ def skeleton_pixels(free: np.ndarray) -> SkeletonPixels:
             cos = (u0 * v).sum(axis=1) / np.maximum(n, 1e-9)
             np.minimum(cos_min, cos, out=cos_min)
     angle = np.arccos(np.clip(cos_min, -1.0, 1.0))
-    return SkeletonPixels(skel, rc, clearance, angle)
+    # A thinned skeleton can run a few cells off the medial axis (near junctions of oblique
+    # corridors it does by up to a fifth of the clearance), out of reach of the neighbourhood
+    # test; so also walk away from the nearest obstacle, up to WALK clearances, and look at
+    # the nearest obstacles of the cells passed: across the axis they lie on the far side,
+    # almost opposite. Walking along a concave corner's bisector shows them at no more than
+    # 90 + atan(WALK) = 107 degrees.
+    steps = np.linspace(0.0, 1.0, WALK_SAMPLES + 1)[1:]
+    reach = np.maximum(2.0, WALK * dist)
+    cos_walk = np.ones(len(rc))
+    for t in steps:
+        q = np.rint(rc - u0 * (t * reach)[:, None]).astype(np.int64)
+        r = np.clip(q[:, 0], 0, padded.shape[0] - 1)
+        c = np.clip(q[:, 1], 0, padded.shape[1] - 1)
+        v = np.stack([feat[0, r, c], feat[1, r, c]], axis=1) - rc
+        n = np.hypot(v[:, 0], v[:, 1])
+        cos = (u0 * v).sum(axis=1) / np.maximum(n, 1e-9)
+        np.minimum(cos_walk, cos, out=cos_walk)
+    walk_angle = np.arccos(np.clip(cos_walk, -1.0, 1.0))
+    return SkeletonPixels(skel, rc, clearance, angle, walk_angle)
