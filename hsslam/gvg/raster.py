@@ -10,7 +10,8 @@ equidistant to two *distinct* obstacles (``grad d_i != grad d_j``); on a pixel g
 a jump of the feature transform across the skeleton: some cell near the pixel has its nearest
 obstacle in a very different direction. The *separation angle* of a pixel is the largest angle,
 seen from the pixel, between its own nearest obstacle point and the nearest obstacle point of a
-cell within :data:`RADIUS` cells. It is near pi between two facing walls, pi/2 on the bisector of
+cell within :data:`RADIUS` cells or on a short walk (:data:`WALK` clearances) straight away
+from its nearest obstacle, which crosses the medial axis where the skeleton runs off it. It is near pi between two facing walls, pi/2 on the bisector of
 a concave corner, and small on the skeleton spurs that the ripples of a rough wall grow.
 """
 
