@@ -10,7 +10,7 @@ Run from the project root::
 
 It prints, for the default hyper-symmetric world (``hse()``, 3.7 km, 240 requested nodes,
 2 m cells) and for the real maps warehouse032, tb3_world and depot (from ``../shared/maps``),
-the wall time of each
+and a rough-walled corridor, the wall time of each
 route (median of ``--repeat`` runs) and the node counts by degree each gives.
 """
 
@@ -54,6 +54,21 @@ def naive_skeleton_graph(grid: OccupancyGrid) -> dict[int, int]:
     return dict(sorted(counts.items()))
 
 
+def rough_corridor(seed: int = 0) -> OccupancyGrid:
+    """A 6 m corridor, 38 m long at 0.1 m, with a 0.3-1.5 m deep dent in each wall every 2 m:
+    its GVG is one edge; every dent grows a spur of the plain skeleton."""
+    rng = np.random.default_rng(seed)
+    free = np.zeros((120, 400), dtype=bool)
+    free[30:90, 10:390] = True
+    for c0 in range(60, 340, 20):
+        for bottom in (True, False):
+            depth, width = int(rng.integers(3, 16)), int(rng.integers(4, 12))
+            c = c0 + int(rng.integers(0, 8))
+            rows = slice(30 - depth, 30) if bottom else slice(90, 90 + depth)
+            free[rows, c : c + width] = True
+    return OccupancyGrid.from_free_mask(free, 0.1)
+
+
 def timed(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
     times, out = [], None
     for _ in range(repeat):
@@ -70,6 +85,7 @@ def main() -> None:
 
     t_world, grid_hse = timed(hse, args.repeat)
     worlds: list[tuple[str, OccupancyGrid, float | None]] = [("hse() default", grid_hse, t_world)]
+    worlds.append(("rough corridor", rough_corridor(), None))
     # warehouse032 as asked; tb3_world and depot are rough real scans, where the plain
     # skeleton's spurs show.
     for name, rel in (
