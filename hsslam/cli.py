@@ -67,19 +67,146 @@ def gvg_command(
     typer.echo(f"wrote {out / 'gvg.json'} and {out / 'gvg.png'}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script; returns the exit status."""
+def _parse_systematic(text: str) -> tuple[float, float]:
+    from hsslam.errors import ConfigError
+
+    parts = text.split(",")
     try:
-        app(args=argv, standalone_mode=True)
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(v > 0 and v == v and v != float("inf") for v in values):
+        raise ConfigError(
+            f"option '--systematic': expected ED,EB (two positive numbers), got {text!r}"
+        )
+    return values[0], values[1]
+
+
+def _load_config(path: Path | None, **overrides: object):
+    from hsslam.config import SLAMConfig
+
+    base = SLAMConfig.from_yaml(path) if path is not None else SLAMConfig()
+    return base.with_overrides(**overrides)
+
+
+def _report(result, out: Path) -> None:
+    s = result.summary
+    a = s["associations"]
+    typer.echo(
+        f"{s['mapped_nodes']} nodes mapped of {s['gvg_nodes']} GVG nodes, {s['arrivals']} arrivals; "
+        f"associations: {a['correct']} correct, {a['false_match']} false, {a['missed_match']} missed, "
+        f"{a['ambiguous']} ambiguous; success {100 * s['success_rate']:.1f} %; "
+        f"map {'correct' if s['map_correct'] else 'WRONG'}; travel {s['travel_length_m'] / 1000:.1f} km; "
+        f"max open nodes {s['max_open_nodes']}; node ATE {s['node_ate_m']:.1f} m; {s['wall_time_s']:.1f} s"
+    )
+    if s.get("status", "complete") != "complete":
+        typer.echo(f"note: {s['status']}", err=True)
+    typer.echo(f"wrote {out}/summary.json, associations.csv, map.png, graph.g2o, trajectory.tum")
+
+
+@app.command("run")
+def run_command(
+    out: OutDir,
+    map_yaml: Annotated[
+        Path | None, typer.Option("--map", help="A ROS map.yaml (default: generate an HSE).")
+    ] = None,
+    uncertainty: Annotated[
+        float,
+        typer.Option(help="Odometry uncertainty u: 1-sigma end error / length of a median edge."),
+    ] = 0.2,
+    strategy: Annotated[
+        str | None, typer.Option(help="rnna, rnna_compact, dfs or dfs_nearest (default: config's).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the world and of the simulation.")] = 0,
+    systematic: Annotated[
+        str, typer.Option(help="True E_d,E_b of the robot, unknown to the SLAM.")
+    ] = "1,1",
+    no_calibration: Annotated[
+        bool, typer.Option("--no-calibration", help="Turn the PC-method off.")
+    ] = False,
+    config: Annotated[Path | None, typer.Option(help="SLAM config YAML.")] = None,
+    size_m: Annotated[float, typer.Option(help="Generated world's edge (m).")] = 3700.0,
+    nodes: Annotated[int, typer.Option(help="Generated world's meet nodes.")] = 240,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+) -> None:
+    """Simulate a robot mapping a world with HS-SLAM; write OUT/summary.json, run.mcap, map.png,
+    graph.g2o, trajectory.tum, associations.csv and config.yaml."""
+    from hsslam.errors import ConfigError
+    from hsslam.pipeline import WorldSpec, run
+
+    if not (uncertainty >= 0 and uncertainty == uncertainty and uncertainty != float("inf")):
+        raise ConfigError(
+            f"option '--uncertainty': must be a finite number >= 0, got {uncertainty}"
+        )
+    cfg = _load_config(config, strategy=strategy, calibration=False if no_calibration else None)
+    world = WorldSpec(map=map_yaml, size_m=size_m, nodes=nodes, seed=seed)
+    result = run(
+        world,
+        uncertainty=uncertainty,
+        seed=seed,
+        systematic=_parse_systematic(systematic),
+        config=cfg,
+        out=out,
+        progress=progress,
+    )
+    _report(result, out)
+
+
+@app.command("replay")
+def replay_command(
+    log: Annotated[Path, typer.Argument(help="A run.mcap written by 'hsslam run'.")],
+    out: OutDir,
+    config: Annotated[
+        Path | None, typer.Option(help="SLAM config YAML (default: the one the log was run with).")
+    ] = None,
+    map_yaml: Annotated[
+        Path | None, typer.Option("--map", help="The map the log was recorded in, if moved.")
+    ] = None,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+) -> None:
+    """Run the SLAM again on a recorded run, with its own or another config."""
+    from hsslam.config import SLAMConfig
+    from hsslam.pipeline import replay
+
+    cfg = SLAMConfig.from_yaml(config) if config is not None else None
+    result = replay(log, config=cfg, out=out, map_path=map_yaml, progress=progress)
+    _report(result, out)
+
+
+def _click_exceptions():
+    try:
+        import typer._click.exceptions as exceptions
+    except ImportError:  # older typer on the real click
+        import click.exceptions as exceptions
+    return exceptions
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status.
+
+    Every error is one line on stderr: bad input (an :class:`HSSLAMError`) exits 1, a bad
+    command line (unknown option, value of the wrong type) exits 2."""
+    # typer >= 0.20 vendors click; its exception classes live in typer's namespace.
+    click = _click_exceptions()
+    try:
+        result = app(args=argv, standalone_mode=False, prog_name="hsslam")
     except HSSLAMError as exc:
         typer.echo(f"hsslam: error: {exc}", err=True)
         return 1
-    except SystemExit as exc:
-        return int(exc.code or 0) if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    except KeyboardInterrupt:
+    except click.NoArgsIsHelpError as exc:
+        typer.echo(exc.ctx.get_help() if exc.ctx else str(exc))
+        return 0
+    except click.UsageError as exc:
+        hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx else ""
+        typer.echo(f"hsslam: error: {exc.format_message()}{hint}", err=True)
+        return 2
+    except click.ClickException as exc:
+        typer.echo(f"hsslam: error: {exc.format_message()}", err=True)
+        return exc.exit_code
+    except (typer.Abort, KeyboardInterrupt):
         typer.echo("hsslam: interrupted", err=True)
         return 130
-    return 0
+    return result if isinstance(result, int) else 0
 
 
 if __name__ == "__main__":

@@ -18,10 +18,14 @@ from hsslam.errors import ConfigError
 
 
 class Strategy(StrEnum):
-    """Exploration strategy: breadth-first per node (the paper's RNNA) or depth-first."""
+    """Exploration strategy (see :mod:`hsslam.explore.strategies`): breadth-first per node
+    (the paper's RNNA, or its compact-frontier variant) or depth-first (classical stack
+    backtracking, or to the nearest open node)."""
 
     RNNA = "rnna"
+    RNNA_COMPACT = "rnna_compact"
     DFS = "dfs"
+    DFS_NEAREST = "dfs_nearest"
 
 
 class SLAMConfig(BaseModel):
@@ -30,7 +34,9 @@ class SLAMConfig(BaseModel):
     Attributes
     ----------
     strategy
-        ``rnna`` (the paper's robust node navigation) or ``dfs`` (its depth-first baseline).
+        ``rnna`` (the paper's robust node navigation), ``rnna_compact`` (RNNA that prefers the
+        oldest of the nearly-closest open nodes), ``dfs`` (the paper's depth-first baseline)
+        or ``dfs_nearest``.
     gamma_o
         Odometry-probability threshold: a candidate passes when the chi-square p-value (3 degrees
         of freedom) of its Mahalanobis distance exceeds it.
@@ -51,7 +57,11 @@ class SLAMConfig(BaseModel):
         Round trips needed before the PC-method's random-error estimate (k_R, k_L) replaces
         the prior one; fewer give too noisy an estimate of a variance.
     closure_chi2
-        Undo a closure when the normalised chi-square of the graph after it exceeds this.
+        Undo a closure when, once the graph is re-optimised, it has raised the graph's
+        chi-square (twice gtsam's error) by more than this; ``None`` derives it as twice the
+        odometry gate ``chi2.isf(gamma_o, 3)``. The gate tests the closure against the
+        linearised prediction; this catches the closures that only fail once the nonlinear
+        optimum moves.
     closure_iterations
         Extra iSAM2 updates after a loop closure, so that the estimate converges before the next
         association reads it.
@@ -73,7 +83,7 @@ class SLAMConfig(BaseModel):
     calibration: bool = True
     calibration_min_round_trips: int = Field(3, ge=1)
     calibration_noise_round_trips: int = Field(30, ge=2)
-    closure_chi2: float = Field(5.0, gt=0.0)
+    closure_chi2: float | None = Field(None, gt=0.0)
     closure_iterations: int = Field(2, ge=0)
     defer_ambiguous: bool = True
     defer_ratio: float = Field(100.0, gt=1.0)
@@ -124,6 +134,14 @@ class SLAMConfig(BaseModel):
         path = Path(path)
         path.write_text(yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False))
         return path
+
+    def resolved_closure_chi2(self) -> float:
+        """The largest chi-square increase a closure may cause (see ``closure_chi2``)."""
+        if self.closure_chi2 is not None:
+            return self.closure_chi2
+        from scipy.stats import chi2
+
+        return 2.0 * float(chi2.isf(self.gamma_o, 3))
 
     def resolved_angle_tolerance(self, sensor_angle_sigma: float) -> float:
         """The deterministic test's angle tolerance (radians) for a sensor's angular noise."""

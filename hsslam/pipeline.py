@@ -10,11 +10,13 @@ Outputs in ``out``: ``summary.json``, ``associations.csv``, ``config.yaml``, ``r
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
 import platform
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -98,7 +100,7 @@ class RunResult:
     slam: HSSLAM
     metrics: RunMetrics
     truths: list[int]
-    out: Path
+    out: Path | None
     grid: OccupancyGrid
     gvg: GVG
     traversals: list[Traversal] = field(default_factory=list)
@@ -162,17 +164,18 @@ def run(
     seed: int = 0,
     systematic: tuple[float, float] = (1.0, 1.0),
     config: SLAMConfig | None = None,
-    out: Path,
+    out: Path | None,
     progress: bool = True,
 ) -> RunResult:
-    """A live run: simulate, map, log, evaluate, write outputs (see the module docstring)."""
+    """A live run: simulate, map, log, evaluate, write outputs (see the module docstring).
+
+    With ``out=None`` nothing is written (no log, no files): what a sweep wants."""
     config = config or SLAMConfig()
     began = time.perf_counter()
     grid, gvg = build_world(world)
     params = RobotParams.from_uncertainty(uncertainty, gvg, systematic=systematic)
     sim = Simulator(grid, gvg, params, seed=seed)
     slam = slam_for(params, config, grid.resolution)
-    out.mkdir(parents=True, exist_ok=True)
     header = {
         "world": world.reference(),
         "robot": params.to_dict(),
@@ -183,12 +186,13 @@ def run(
     traversals: list[Traversal] = []
     status = "complete"
     limit = MAX_TRAVERSALS_PER_EDGE * len(gvg.edges)
-    with (
-        RunLogWriter(out / "run.mcap", header) as log,
-        _progress(2 * len(gvg.edges), progress, "mapping") as bar,
-    ):
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    log = RunLogWriter(out / "run.mcap", header) if out is not None else None
+    with _closing(log), _progress(2 * len(gvg.edges), progress, "mapping") as bar:
         first = sim.observe()
-        log.write_start(first)
+        if log is not None:
+            log.write_start(first)
         slam.start(first)
         while True:
             move = slam.next_move()
@@ -198,7 +202,8 @@ def run(
                 status = "step_limit"
                 break
             t = sim.traverse(move)
-            log.write_traversal(t)
+            if log is not None:
+                log.write_traversal(t)
             traversals.append(t)
             try:
                 slam.process(t)
@@ -225,6 +230,15 @@ def run(
             "truncated_log": False,
         },
     )
+
+
+@contextlib.contextmanager
+def _closing(log: RunLogWriter | None) -> Iterator[None]:
+    try:
+        yield
+    finally:
+        if log is not None:
+            log.close()
 
 
 def replay(
@@ -302,7 +316,7 @@ def _finish(
     gvg: GVG,
     grid: OccupancyGrid,
     config: SLAMConfig,
-    out: Path,
+    out: Path | None,
     began: float,
     extra: dict[str, Any],
 ) -> RunResult:
@@ -318,8 +332,9 @@ def _finish(
         gvg,
     )
     summary = _summary(slam, metrics, gvg, traversals, config, time.perf_counter() - began, extra)
-    out.mkdir(parents=True, exist_ok=True)
-    _write_outputs(slam, metrics, summary, truths, traversals, grid, gvg, config, out)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        _write_outputs(slam, metrics, summary, truths, traversals, grid, gvg, config, out)
     return RunResult(summary, slam, metrics, truths, out, grid, gvg, traversals)
 
 

@@ -9,8 +9,8 @@ ground truth (``Traversal.truth`` is left alone). For each traversal:
    it (the entry slot fixes the cyclic shift) and an odometry factor is added;
 3. through an **unexplored** edge MLDA (:func:`hsslam.associate.mlda`) tests the open nodes:
    none passes, a new node (a new ``Pose2`` with the traversal as its factor); one, a loop
-   closure (a factor between existing nodes; gtsam re-optimises, and a closure that leaves the
-   graph inconsistent by the normalised chi-square is undone); several, ambiguous (see below);
+   closure (a factor between existing nodes; gtsam re-optimises, and a closure that raises the
+   graph's chi-square by more than the gate allows is undone); several, ambiguous (see below);
 4. a come-back along the edge just explored completes a round trip; when it is the longest
    so far the PC-method re-estimates the odometry and every factor is re-integrated from its
    raw encoders in one iSAM2 update.
@@ -47,7 +47,7 @@ from hsslam.calibrate import RoundTrip, pc_method
 from hsslam.config import SLAMConfig, Strategy
 from hsslam.errors import HSSLAMError
 from hsslam.eval.metrics import Arrival
-from hsslam.explore import DFS, RNNA, MapBelief
+from hsslam.explore import MapBelief, make_strategy
 from hsslam.odometry import OdometryModel
 from hsslam.robot.kinematics import SystematicError
 from hsslam.robot.records import Observation, Traversal
@@ -140,11 +140,12 @@ class HSSLAM:
         self.angle_sigma = float(angle_sigma)
         self.range_sigma = float(range_sigma)
         self.angle_tol = config.resolved_angle_tolerance(self.angle_sigma)
+        self._closure_chi2 = config.resolved_closure_chi2()
         self.graph = PoseGraph()
         self.belief = MapBelief()
         self.signatures: dict[int, NodeSignature] = {}
         self.state = SLAMState()
-        self._strategy = RNNA() if config.strategy is Strategy.RNNA else DFS()
+        self._strategy = make_strategy(config.strategy.value)
         self._factors: list[_Factor] = []
         self._round_trips: list[RoundTrip] = []
         self._longest_round_trip = 0.0
@@ -262,10 +263,11 @@ class HSSLAM:
         if match is not None:
             node, alignment = match
             arrive = self._arrival_visit(node, alignment, t.arrival.degree)
+            before = 2.0 * self.graph.error()
             factor = self._add_factor(t, visit, arrive, odo, cov, new_node=False)
             # A closure moves many poses at once; one Gauss-Newton step of iSAM2 is not enough.
             self.graph.update(self.config.closure_iterations)
-            if self._consistent():
+            if 2.0 * self.graph.error() - before <= self._closure_chi2:
                 entry = alignment.entry_slot(t.arrival.arrival_index)
                 self.belief.link(visit.node, depart_slot, node, entry, length)
                 return Arrival(t.step, True, outcome, node, counts), arrive
@@ -369,10 +371,6 @@ class HSSLAM:
     def _undo_factor(self, factor: _Factor) -> None:
         self.graph.remove_factor(factor.handle)
         self._factors.remove(factor)
-
-    def _consistent(self) -> bool:
-        chi2 = self.graph.chi2()
-        return not (chi2 == chi2) or chi2 <= self.config.closure_chi2
 
     # --- calibration ----------------------------------------------------------------------
     def _maybe_calibrate(self, t: Traversal, visit: _Visit, arrive: _Visit) -> None:

@@ -33,14 +33,18 @@ def test_lie_covariance_equals_numerical_jacobian(seed, n):
         for wheel in (r, left):
             saved = wheel[k]
             wheel[k] = saved + eps
-            moved = gtsam.Pose2(*integrate(r, left, b)[-1])
+            ahead = gtsam.Pose2(*integrate(r, left, b)[-1])
+            wheel[k] = saved - eps
+            behind = gtsam.Pose2(*integrate(r, left, b)[-1])
             wheel[k] = saved
-            rows.append(np.asarray(gtsam.Pose2.Logmap(end.between(moved))) / eps)
+            forward = np.asarray(gtsam.Pose2.Logmap(end.between(ahead)))
+            backward = np.asarray(gtsam.Pose2.Logmap(end.between(behind)))
+            rows.append((forward - backward) / (2 * eps))
     jac = np.array(rows)
     q = np.ravel(np.stack([k_r * np.abs(r), k_l * np.abs(left)], axis=1))
     expected = (jac.T * q) @ jac
     pose, cov = lie_covariance(r, left, b, k_r, k_l)
-    assert np.allclose(cov, expected, rtol=1e-4, atol=1e-9)
+    assert np.allclose(cov, expected, rtol=1e-5, atol=1e-7 * np.abs(expected).max())
     assert np.allclose(pose[:2], [end.x(), end.y()])
 
 

@@ -1,24 +1,15 @@
-"""Matplotlib figures of hsslam results.
-
-Figures are drawn on a bare :class:`matplotlib.figure.Figure` with the Agg canvas, so importing
-this module never selects a GUI backend and plotting works on headless machines.
-"""
+"""The GVG drawn over its map."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.transforms import Affine2D
 
 from hsslam.gvg.graph import GVG
-from hsslam.world.grid import FREE, OCCUPIED, OccupancyGrid
-
-# Grey levels of the map image: free white, occupied black, unknown mid grey.
-_FREE_GREY, _OCC_GREY, _UNKNOWN_GREY = 1.0, 0.0, 0.75
+from hsslam.plot.base import map_figure
+from hsslam.world.grid import OccupancyGrid
 
 # Marker style of a node by degree (boundary, lone-cycle anchor, meet nodes).
 _NODE_STYLE: dict[int, tuple[str, str]] = {
@@ -28,13 +19,6 @@ _NODE_STYLE: dict[int, tuple[str, str]] = {
     4: ("o", "tab:red"),
 }
 _HIGH_STYLE = ("D", "tab:brown")
-
-
-def _map_image(grid: OccupancyGrid) -> np.ndarray:
-    img = np.full(grid.shape, _UNKNOWN_GREY)
-    img[grid.cells == FREE] = _FREE_GREY
-    img[grid.cells == OCCUPIED] = _OCC_GREY
-    return img
 
 
 def plot_gvg(
@@ -64,29 +48,7 @@ def plot_gvg(
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    width_m, height_m = grid.size_m
-    aspect = height_m / width_m
-    fig = Figure(figsize=(9.0, max(3.0, min(9.0 * aspect, 14.0)) + 0.8))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    x0, y0, yaw = grid.origin
-    image = ax.imshow(
-        _map_image(grid),
-        cmap="gray",
-        vmin=0.0,
-        vmax=1.0,
-        origin="lower",
-        extent=(x0, x0 + width_m, y0, y0 + height_m),
-        interpolation="nearest",
-    )
-    if yaw != 0.0:
-        image.set_transform(Affine2D().rotate_around(x0, y0, yaw) + ax.transData)
-    corners = grid.cell_to_world(
-        np.array([[0, 0], [0, grid.shape[1]], grid.shape, [grid.shape[0], 0]])
-    )
-    ax.set_xlim(corners[:, 0].min(), corners[:, 0].max())
-    ax.set_ylim(corners[:, 1].min(), corners[:, 1].max())
-    ax.set_aspect("equal")
+    fig, ax = map_figure(grid)
 
     line_width = 1.2 if len(gvg) < 500 else 0.7
     for edge in gvg.edges:
@@ -112,8 +74,6 @@ def plot_gvg(
             )
         )
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
     ax.set_title(title or f"GVG: {len(nodes)} nodes, {len(gvg.edges)} edges")
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)

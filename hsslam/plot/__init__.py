@@ -1,0 +1,13 @@
+"""Matplotlib figures of hsslam results.
+
+Figures are drawn on a bare :class:`matplotlib.figure.Figure` with the Agg canvas, so importing
+this package never selects a GUI backend and plotting works on headless machines.
+
+- :func:`plot_gvg`: a map with its GVG;
+- :func:`plot_run`: a SLAM run's map, estimated nodes with covariance ellipses, trajectory.
+"""
+
+from hsslam.plot.gvg import plot_gvg
+from hsslam.plot.run import plot_run
+
+__all__ = ["plot_gvg", "plot_run"]
