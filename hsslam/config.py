@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -70,6 +70,12 @@ class SLAMConfig(BaseModel):
         the hypotheses (otherwise an ambiguous arrival becomes a new node and is counted).
     defer_ratio
         Likelihood ratio at which a deferred decision is taken.
+    candidates
+        ``open`` (open nodes with a compatible unexplored slot) or ``all`` (every mapped node:
+        the naive variant the benchmarks compare against).
+    batch_backend
+        Re-optimise with batch Levenberg-Marquardt after each closure instead of iSAM2 (the
+        naive variant).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
@@ -87,6 +93,8 @@ class SLAMConfig(BaseModel):
     closure_iterations: int = Field(2, ge=0)
     defer_ambiguous: bool = True
     defer_ratio: float = Field(100.0, gt=1.0)
+    candidates: Literal["open", "all"] = "open"
+    batch_backend: bool = False
 
     @field_validator("gamma_o", "gamma_s", "angle_tolerance", "angle_sigmas", "closure_chi2")
     @classmethod

@@ -234,15 +234,7 @@ class HSSLAM:
         odo: np.ndarray,
         cov: np.ndarray,
     ) -> tuple[Arrival, _Visit]:
-        candidates = []
-        for node in self.belief.open_nodes():
-            entries = [
-                s
-                for s in self.belief.unexplored_slots(node)
-                if node != visit.node or s != depart_slot
-            ]
-            if entries:
-                candidates.append(Candidate(node, self.signatures[node], tuple(entries)))
+        candidates = self._candidates(visit.node, depart_slot)
         decision = mlda(
             t.arrival,
             candidates,
@@ -260,13 +252,22 @@ class HSSLAM:
             match = self._resolve_ambiguity(decision.passing)
             outcome = "match" if match is not None else "ambiguous"
         length = float(np.abs(t.encoders.sum(axis=1)).sum() / 2.0)
+        if match is not None and self.belief.is_explored(
+            match[0], match[1].entry_slot(t.arrival.arrival_index)
+        ):
+            # Only the naive variant (candidates="all") can propose this: a node entered
+            # through an edge it already knows cannot be reached through an unexplored one.
+            match, outcome = None, "new"
         if match is not None:
             node, alignment = match
             arrive = self._arrival_visit(node, alignment, t.arrival.degree)
             before = 2.0 * self.graph.error()
             factor = self._add_factor(t, visit, arrive, odo, cov, new_node=False)
             # A closure moves many poses at once; one Gauss-Newton step of iSAM2 is not enough.
-            self.graph.update(self.config.closure_iterations)
+            if self.config.batch_backend:
+                self.graph.optimize()
+            else:
+                self.graph.update(self.config.closure_iterations)
             if 2.0 * self.graph.error() - before <= self._closure_chi2:
                 entry = alignment.entry_slot(t.arrival.arrival_index)
                 self.belief.link(visit.node, depart_slot, node, entry, length)
@@ -280,6 +281,21 @@ class HSSLAM:
         self.belief.link(visit.node, depart_slot, node, t.arrival.arrival_index, length)
         self.state.open_after_new.append(self.belief.n_open())
         return Arrival(t.step, True, outcome, node, counts), arrive
+
+    def _candidates(self, here: int, depart_slot: int) -> list[Candidate]:
+        """Open nodes with an unexplored slot the robot may have entered through (RNNA's
+        point: only open nodes can be reached through an unexplored edge). The naive variant
+        (``candidates="all"``) offers every mapped node with no slot restriction."""
+        if self.config.candidates == "all":
+            return [Candidate(n, self.signatures[n], None) for n in self.belief.node_ids]
+        out = []
+        for node in self.belief.open_nodes():
+            entries = [
+                s for s in self.belief.unexplored_slots(node) if node != here or s != depart_slot
+            ]
+            if entries:
+                out.append(Candidate(node, self.signatures[node], tuple(entries)))
+        return out
 
     def _resolve_ambiguity(self, passing: tuple) -> tuple[int, Alignment] | None:
         """Take the likeliest hypothesis when it beats the runner-up by ``defer_ratio``."""
