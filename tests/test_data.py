@@ -81,7 +81,9 @@ def test_replay_gives_the_recorded_associations(replayed):
     assert got["mapped_nodes"] == summary["mapped_nodes"]
     assert got["arrivals"] == summary["arrivals"]
     assert _associations(out / "associations.csv") == _associations(RUN / "associations.csv")
-    assert got["node_ate_m"] == pytest.approx(summary["node_ate_m"], rel=1e-6)
+    # The same factors give the same graph up to the optimiser's convergence (iSAM2 settings
+    # change between versions): a wrong factor would move the nodes by tens of metres.
+    assert got["node_ate_m"] == pytest.approx(summary["node_ate_m"], rel=0.1)
 
 
 def test_readme_replay_example_resolves_the_map_from_the_project_root(tmp_path, monkeypatch):
