@@ -29,7 +29,7 @@ from hsslam.errors import GVGError, HSSLAMError, LogError
 from hsslam.eval.metrics import Arrival, RunMetrics, evaluate_run
 from hsslam.gvg import extract_gvg
 from hsslam.gvg.graph import GVG
-from hsslam.logs import RunLogWriter, check_map_reference, map_reference, read_run_log
+from hsslam.logs import RunLogWriter, file_sha256, read_run_log
 from hsslam.odometry import OdometryModel
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
@@ -40,6 +40,32 @@ from hsslam.world import OccupancyGrid, hse, load_map
 #: A run stops after this many traversals per GVG edge even if nodes are still open (a map
 #: broken by a wrong association can make the strategy wander for ever).
 MAX_TRAVERSALS_PER_EDGE = 12
+
+
+def map_reference(path: Path) -> dict[str, Any]:
+    """A run log's reference to a map: its path and the SHA-256 of the yaml and of the image
+    (two maps can share a yaml text and differ in the image)."""
+    from hsslam.world.mapio import map_image_path
+
+    image = map_image_path(path)
+    return {
+        "kind": "map",
+        "path": str(path),
+        "sha256": file_sha256(path),
+        "image_sha256": file_sha256(image),
+    }
+
+
+def check_map_reference(ref: dict[str, Any], path: Path, source: str) -> None:
+    """Refuse to replay a log against a map other than the one it was recorded in."""
+    got = map_reference(path)
+    for key in ("sha256", "image_sha256"):
+        want = ref.get(key)
+        if want is not None and want != got[key]:
+            raise LogError(
+                f"{source}: map '{path}' differs from the run log's map ({key} "
+                f"{got[key][:12]}... against {str(want)[:12]}...): a log of another world"
+            )
 
 
 @dataclass(frozen=True)
@@ -87,7 +113,7 @@ class WorldSpec:
                 raise LogError(
                     f"{source}: header field 'world': map file '{path}' not found; pass --map"
                 )
-            check_map_reference(ref, path)
+            check_map_reference(ref, path, source)
             return cls(map=path)
         raise LogError(f"{source}: header field 'world' has unknown kind {kind!r}")
 
@@ -107,8 +133,14 @@ class RunResult:
 
 
 def build_world(spec: WorldSpec) -> tuple[OccupancyGrid, GVG]:
-    """The grid and its GVG; a GVG that is empty or in pieces is refused (a SLAM run on it
-    could never close the map)."""
+    """The grid and its GVG.
+
+    Pieces of GVG without a meet node (a lone segment in a closed pocket of a scanned
+    building) are dropped; a GVG with no meet node at all, or with two or more pieces that
+    have meet nodes, is refused: a robot could never map it all from one start.
+    """
+    import networkx as nx
+
     if spec.map is not None:
         grid = load_map(spec.map)
         name = str(spec.map)
@@ -116,16 +148,20 @@ def build_world(spec: WorldSpec) -> tuple[OccupancyGrid, GVG]:
         kwargs = {} if spec.resolution is None else {"resolution": spec.resolution}
         grid = hse(size_m=spec.size_m, nodes=spec.nodes, seed=spec.seed, **kwargs)
         name = f"hse(size_m={spec.size_m:g}, nodes={spec.nodes}, seed={spec.seed})"
-    gvg = extract_gvg(grid)
-    if len(gvg) == 0 or not gvg.edges:
-        raise GVGError(f"{name}: the GVG is empty (no corridor wide enough to follow)")
-    if not gvg.is_connected():
-        import networkx as nx
-
-        parts = nx.number_connected_components(gvg.graph)
+    gvg = extract_gvg(grid, largest_only=False)
+    pieces = [
+        c for c in nx.connected_components(gvg.graph) if any(gvg.node(n).degree >= 3 for n in c)
+    ]
+    if not pieces or not gvg.edges:
+        raise GVGError(f"{name}: the GVG is empty (no junction of corridors wide enough to follow)")
+    if len(pieces) > 1:
+        sizes = ", ".join(str(len(c)) for c in sorted(pieces, key=len, reverse=True)[:5])
         raise GVGError(
-            f"{name}: the GVG is disconnected ({parts} components); a robot cannot map it"
+            f"{name}: the GVG is disconnected ({len(pieces)} pieces with junctions, of {sizes} "
+            "nodes); a robot cannot map it from one start: crop the map to one region"
         )
+    if len(pieces[0]) < len(gvg):
+        gvg = GVG(gvg.graph.subgraph(pieces[0]).copy(), tangent_scale=gvg.tangent_scale)
     return grid, gvg
 
 
@@ -264,7 +300,7 @@ def replay(
             raise LogError(
                 f"{source}: the log was recorded in a generated world ({ref}), not in map '{map_path}'"
             )
-        check_map_reference(ref, map_path)
+        check_map_reference(ref, map_path, source)
         world = WorldSpec(map=map_path)
     else:
         world = WorldSpec.from_reference(ref, source)

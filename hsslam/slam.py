@@ -12,8 +12,8 @@ ground truth (``Traversal.truth`` is left alone). For each traversal:
    closure (a factor between existing nodes; gtsam re-optimises, and a closure that raises the
    graph's chi-square by more than the gate allows is undone); several, ambiguous (see below);
 4. a come-back along the edge just explored completes a round trip; when it is the longest
-   so far the PC-method re-estimates the odometry and every factor is re-integrated from its
-   raw encoders in one iSAM2 update.
+   so far, or the number of round trips has doubled, the PC-method re-estimates the odometry
+   and every factor is re-integrated from its raw encoders in one iSAM2 update.
 
 Frames. A map node's frame has its origin at the node and its x axis along the robot's
 heading at the node's first visit (DESIGN.md puts it along an edge; the heading is simpler and
@@ -42,7 +42,7 @@ from hsslam.associate import Alignment, Candidate, NodeSignature, deterministic_
 from hsslam.associate.covariance import local_to_additive, relative_measurement
 from hsslam.associate.deterministic import heading_variance
 from hsslam.associate.odometry import odometry_probability
-from hsslam.backend import PoseGraph
+from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.calibrate import RoundTrip, pc_method
 from hsslam.config import SLAMConfig, Strategy
 from hsslam.errors import HSSLAMError
@@ -141,7 +141,12 @@ class HSSLAM:
         self.range_sigma = float(range_sigma)
         self.angle_tol = config.resolved_angle_tolerance(self.angle_sigma)
         self._closure_chi2 = config.resolved_closure_chi2()
-        self.graph = PoseGraph()
+        self.graph = PoseGraph(
+            PoseGraphConfig(
+                relinearize_threshold=config.relinearize_threshold,
+                relinearize_skip=config.relinearize_skip,
+            )
+        )
         self.belief = MapBelief()
         self.signatures: dict[int, NodeSignature] = {}
         self.state = SLAMState()
@@ -268,7 +273,7 @@ class HSSLAM:
                 self.graph.optimize()
             else:
                 self.graph.update(self.config.closure_iterations)
-            if 2.0 * self.graph.error() - before <= self._closure_chi2:
+            if self._closure_increase(before) <= self._closure_chi2:
                 entry = alignment.entry_slot(t.arrival.arrival_index)
                 self.belief.link(visit.node, depart_slot, node, entry, length)
                 return Arrival(t.step, True, outcome, node, counts), arrive
@@ -281,6 +286,21 @@ class HSSLAM:
         self.belief.link(visit.node, depart_slot, node, t.arrival.arrival_index, length)
         self.state.open_after_new.append(self.belief.n_open())
         return Arrival(t.step, True, outcome, node, counts), arrive
+
+    def _closure_increase(self, before: float) -> float:
+        """The chi-square increase a closure caused, iterating iSAM2 further while it looks
+        too large and is still falling (a big closure needs several Gauss-Newton steps; one
+        not yet converged must not be mistaken for an inconsistent one)."""
+        increase = 2.0 * self.graph.error() - before
+        for _ in range(10):
+            if increase <= self._closure_chi2 or self.config.batch_backend:
+                break
+            self.graph.update(1)
+            now = 2.0 * self.graph.error() - before
+            if now > increase - 1e-6 * max(1.0, abs(increase)):
+                break
+            increase = now
+        return increase
 
     def _candidates(self, here: int, depart_slot: int) -> list[Candidate]:
         """Open nodes with an unexplored slot the robot may have entered through (RNNA's
@@ -404,14 +424,24 @@ class HSSLAM:
         trip = RoundTrip(forward=np.asarray(prev_t.encoders), backward=np.asarray(t.encoders))
         self._round_trips.append(trip)
         length = prev_t.length + t.length
-        if not self.config.calibration:
+        longest = length > self._longest_round_trip
+        self._longest_round_trip = max(self._longest_round_trip, length)
+        count = len(self._round_trips)
+        if not self.config.calibration or count < self.config.calibration_min_round_trips:
             return
-        if length <= self._longest_round_trip:
-            return
-        self._longest_round_trip = length
-        if len(self._round_trips) < self.config.calibration_min_round_trips:
-            return
-        self._recalibrate(t.step)
+        # The paper re-calibrates on each new longest round trip. Those come rarely after the
+        # start, so the estimate is also refreshed whenever the number of round trips doubles
+        # (at the minimum, twice it, four times, ...): O(log n) re-calibrations in all.
+        doubling = (
+            count % self.config.calibration_min_round_trips == 0
+            and (
+                (count // self.config.calibration_min_round_trips)
+                & (count // self.config.calibration_min_round_trips - 1)
+            )
+            == 0
+        )
+        if longest or doubling:
+            self._recalibrate(t.step)
 
     def _recalibrate(self, step: int) -> None:
         result = pc_method(self._round_trips, self.odometry.wheelbase)

@@ -65,6 +65,18 @@ def _read_meta(path: Path) -> dict[str, Any]:
     return meta
 
 
+def map_image_path(path: str | Path) -> Path:
+    """The image file a ``map.yaml`` names (resolved against the yaml's folder)."""
+    path = Path(path)
+    image_name = _field(_read_meta(path), "image", path)
+    if not isinstance(image_name, str) or not image_name:
+        raise MapError(f"{path}: field 'image' must be a file name, got {image_name!r}")
+    image = (path.parent / image_name).resolve()
+    if not image.is_file():
+        raise MapError(f"{path}: field 'image': file '{image.name}' not found")
+    return image
+
+
 def load_map(path: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> OccupancyGrid:
     """Load a ROS map_server map.
 

@@ -1,0 +1,91 @@
+"""The command line: outputs, and one-line errors with non-zero exits."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from hsslam.cli import main
+
+from .helpers import shared_map
+
+
+def _run(capsys, *args):
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_world_and_gvg_commands(tmp_path, capsys):
+    code, out, _ = _run(capsys, "world", "hse", "--size-m", 800, "--nodes", 30, "--out", tmp_path / "w")
+    assert code == 0 and (tmp_path / "w" / "map.yaml").is_file()
+    code, out, _ = _run(capsys, "gvg", tmp_path / "w" / "map.yaml", "--out", tmp_path / "g")
+    assert code == 0
+    assert "degree 3:" in out and "degree 4:" in out
+    gvg = json.loads((tmp_path / "g" / "gvg.json").read_text())
+    meet = [n for n in gvg["nodes"] if n["type"] == "meet"]
+    assert len(meet) == 28  # the 800 m / 30-node layout's meet nodes (see test_hse.py)
+    assert (tmp_path / "g" / "gvg.png").stat().st_size > 10_000
+
+
+def test_gvg_command_on_a_real_map(tmp_path, capsys):
+    code, out, _ = _run(capsys, "gvg", shared_map("warehouse032"), "--out", tmp_path)
+    assert code == 0 and "degree 4: 44" in out
+
+
+def test_run_and_replay_commands(tmp_path, capsys):
+    args = ("run", "--size-m", 800, "--nodes", 30, "--uncertainty", 0.05, "--no-progress")
+    code, out, _ = _run(capsys, *args, "--out", tmp_path / "r")
+    assert code == 0 and "success 100.0 %" in out and "map correct" in out
+    code, out, _ = _run(capsys, "replay", tmp_path / "r" / "run.mcap", "--out", tmp_path / "p", "--no-progress")
+    assert code == 0 and "success 100.0 %" in out
+    first = (tmp_path / "r" / "associations.csv").read_text()
+    assert (tmp_path / "p" / "associations.csv").read_text() == first
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "needle"),
+    [
+        (("run", "--uncertainty", "-1", "--out", "X"), 1, "option '--uncertainty'"),
+        (("run", "--uncertainty", "nan", "--out", "X"), 1, "option '--uncertainty'"),
+        (("run", "--systematic", "1.02", "--out", "X"), 1, "option '--systematic'"),
+        (("run", "--systematic", "a,b", "--out", "X"), 1, "option '--systematic'"),
+        (("run", "--strategy", "bfs", "--out", "X"), 1, "field 'strategy'"),
+        (("run", "--map", "missing.yaml", "--out", "X"), 1, "missing.yaml: map yaml not found"),
+        (("run", "--nodes", "2", "--out", "X"), 1, "option 'nodes'"),
+        (("run", "--nodes", "many", "--out", "X"), 2, "Invalid value for '--nodes'"),
+        (("run", "--bogus"), 2, "No such option: --bogus"),
+        (("replay", "missing.mcap", "--out", "X"), 1, "missing.mcap"),
+        (("gvg", "missing.yaml", "--out", "X"), 1, "missing.yaml"),
+    ],
+)
+def test_bad_input_gives_one_line_and_non_zero_exit(tmp_path, capsys, monkeypatch, args, code, needle):
+    monkeypatch.chdir(tmp_path)
+    got, out, err = _run(capsys, *args)
+    assert got == code
+    assert needle in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bad_config_file_and_garbage_log(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("gamma_o: 7\n")
+    code, _, err = _run(capsys, "run", "--config", bad, "--out", tmp_path / "o")
+    assert code == 1 and f"{bad}: field 'gamma_o'" in err
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x00not an mcap file at all" * 10)
+    code, _, err = _run(capsys, "replay", junk, "--out", tmp_path / "o")
+    assert code == 1 and "junk.mcap" in err and len(err.strip().splitlines()) == 1
+
+
+def test_console_script_exit_status(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "hsslam", "run", "--uncertainty", "-2", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("hsslam: error: option '--uncertainty'")

@@ -1,0 +1,212 @@
+"""The HS-SLAM pipeline end to end on small worlds: runs, outputs, replay, bad input."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from hsslam.backend import PoseGraph
+from hsslam.config import SLAMConfig
+from hsslam.errors import GVGError, LogError
+from hsslam.logs import read_run_log
+from hsslam.pipeline import WorldSpec, build_world, replay, run, slam_for
+from hsslam.robot import RobotParams, Simulator
+from hsslam.world import OccupancyGrid, save_map
+
+SMALL = WorldSpec(size_m=800.0, nodes=30, seed=0)
+
+SUMMARY_FIELDS = {
+    "gvg_nodes",
+    "mapped_nodes",
+    "arrivals",
+    "associations",
+    "success_rate",
+    "map_correct",
+    "travel_length_m",
+    "max_open_nodes",
+    "node_ate_m",
+    "wall_time_s",
+    "step_time_ms",
+    "config",
+    "seed",
+    "versions",
+}
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    return run(SMALL, uncertainty=0.05, seed=0, config=SLAMConfig(), out=out, progress=False)
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_small_world_is_mapped_without_a_wrong_match(small_run):
+    s = small_run.summary
+    assert s["gvg_nodes"] == 30 and s["mapped_nodes"] == 30
+    assert s["associations"]["correct"] == s["gvg_edges"]  # every edge's first traversal
+    assert s["associations"]["false_match"] == s["associations"]["missed_match"] == 0
+    assert s["success_rate"] == 1.0 and s["map_correct"] is True
+    # RNNA drives every edge out and back, so travel is at least twice the edge lengths.
+    total = sum(e.length for e in small_run.gvg.edges)
+    assert s["travel_length_m"] >= 2 * total * 0.99
+    assert s["node_ate_m"] < 20.0
+
+
+def test_outputs_follow_the_contract(small_run):
+    out = small_run.out
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_FIELDS <= set(summary)
+    assert set(summary["associations"]) == {"correct", "false_match", "missed_match", "ambiguous"}
+    assert set(summary["step_time_ms"]) == {"median", "p95"}
+    rows = _rows(out / "associations.csv")
+    assert list(rows[0]) == [
+        "step",
+        "through_unexplored",
+        "outcome",
+        "map_node",
+        "true_node",
+        "candidates",
+    ]
+    assert len(rows) == summary["arrivals"]
+    assert {r["outcome"] for r in rows} <= {"new", "match", "known", "ambiguous"}
+    assert sum(r["through_unexplored"] == "true" for r in rows) == summary["gvg_edges"]
+    assert SLAMConfig.from_yaml(out / "config.yaml") == SLAMConfig()
+    graph = PoseGraph.from_g2o(out / "graph.g2o")
+    assert graph.num_nodes == summary["mapped_nodes"]
+    lines = (out / "trajectory.tum").read_text().splitlines()
+    assert len(lines) == summary["arrivals"] + 1
+    assert all(len(line.split(" ")) == 8 for line in lines)
+    assert (out / "map.png").stat().st_size > 10_000
+    log = read_run_log(out / "run.mcap")
+    assert not log.truncated and len(log.traversals) == summary["arrivals"]
+
+
+def test_same_seed_same_run(small_run, tmp_path):
+    again = run(SMALL, uncertainty=0.05, seed=0, out=tmp_path, progress=False)
+    assert _rows(tmp_path / "associations.csv") == _rows(small_run.out / "associations.csv")
+    assert np.array_equal(
+        np.array(list(again.slam.estimates().values())),
+        np.array(list(small_run.slam.estimates().values())),
+    )
+
+
+def test_replay_with_the_same_config_gives_the_same_associations(small_run, tmp_path):
+    result = replay(small_run.out / "run.mcap", out=tmp_path, progress=False)
+    assert _rows(tmp_path / "associations.csv") == _rows(small_run.out / "associations.csv")
+    assert result.summary["map_correct"] and result.summary["truncated_log"] is False
+
+
+def test_replay_with_a_strict_gate_is_different_and_consistent(small_run, tmp_path):
+    strict = SLAMConfig(gamma_o=0.9)  # rejects nine true closures in ten
+    result = replay(small_run.out / "run.mcap", config=strict, out=tmp_path, progress=False)
+    s = result.summary
+    a = s["associations"]
+    assert s["success_rate"] < 1.0 and not s["map_correct"]
+    assert a["missed_match"] > 0
+    rows = _rows(tmp_path / "associations.csv")
+    # One verdict per arrival through an edge the replayed map thought unexplored, and one
+    # map node per "new" decision (plus the start).
+    assert sum(a.values()) == sum(r["through_unexplored"] == "true" for r in rows)
+    assert s["mapped_nodes"] == 1 + sum(r["outcome"] == "new" for r in rows)
+    assert s["mapped_nodes"] > s["gvg_nodes"]
+    assert SLAMConfig.from_yaml(tmp_path / "config.yaml").gamma_o == 0.9
+
+
+def test_log_cut_in_half_replays_up_to_the_cut(small_run, tmp_path):
+    data = (small_run.out / "run.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    complete = len(read_run_log(cut).traversals)
+    result = replay(cut, out=tmp_path / "out", progress=False)
+    assert 0 < complete < small_run.summary["arrivals"]
+    assert result.summary["arrivals"] == complete
+    assert result.summary["truncated_log"] is True
+    assert "truncated" in result.summary["status"]
+    # The decisions up to the cut are those of the full run.
+    full = _rows(small_run.out / "associations.csv")[:complete]
+    assert _rows(tmp_path / "out" / "associations.csv") == full
+
+
+def test_replay_refuses_a_log_of_another_world(small_run, tmp_path):
+    grid, _ = build_world(WorldSpec(size_m=800.0, nodes=30, seed=1))
+    other = save_map(grid, tmp_path / "other" / "map.yaml")
+    with pytest.raises(LogError, match="generated world"):
+        replay(small_run.out / "run.mcap", out=tmp_path / "o", map_path=other, progress=False)
+    # A log recorded on a map file, replayed against another file.
+    first = save_map(build_world(SMALL)[0], tmp_path / "first" / "map.yaml")
+    rec = run(WorldSpec(map=first), uncertainty=0.05, out=tmp_path / "rec", progress=False)
+    assert rec.summary["map_correct"]
+    with pytest.raises(LogError, match="differs from the run log"):
+        replay(tmp_path / "rec" / "run.mcap", out=tmp_path / "o2", map_path=other, progress=False)
+
+
+def _grid(free: np.ndarray) -> OccupancyGrid:
+    return OccupancyGrid.from_free_mask(free, 0.5)
+
+
+def test_empty_and_disconnected_gvgs_are_refused(tmp_path):
+    corridor = np.zeros((40, 200), bool)
+    corridor[15:25, 5:195] = True  # one straight corridor: no junction at all
+    with pytest.raises(GVGError, match="empty"):
+        build_world(WorldSpec(map=save_map(_grid(corridor), tmp_path / "c" / "map.yaml")))
+    two = np.zeros((120, 300), bool)
+    for x0 in (10, 160):  # two plus junctions in separate regions
+        two[55:65, x0 : x0 + 130] = True
+        two[5:115, x0 + 60 : x0 + 70] = True
+    with pytest.raises(GVGError, match="disconnected"):
+        build_world(WorldSpec(map=save_map(_grid(two), tmp_path / "t" / "map.yaml")))
+
+
+def test_the_slam_never_reads_ground_truth(small_run):
+    """Feeding the same traversals with the truth removed gives the same decisions."""
+    log = read_run_log(small_run.out / "run.mcap")
+    params = RobotParams.from_dict(dict(log.header.robot))
+    slam = slam_for(params, SLAMConfig(), small_run.grid.resolution)
+    slam.start(log.start)
+    for t in log.traversals:
+        slam.process(dataclasses.replace(t, truth=None))
+    assert [a.outcome for a in slam.state.arrivals] == [
+        a.outcome for a in small_run.slam.state.arrivals
+    ]
+    assert [a.map_node for a in slam.state.arrivals] == [
+        a.map_node for a in small_run.slam.state.arrivals
+    ]
+
+
+@pytest.mark.slow
+def test_unknown_systematic_error_is_calibrated_and_the_map_stays_right(tmp_path):
+    result = run(
+        WorldSpec(size_m=1500.0, nodes=60, seed=2),
+        uncertainty=0.1,
+        seed=2,
+        systematic=(1.02, 1.05),
+        out=None,
+        progress=False,
+    )
+    s = result.summary
+    assert s["success_rate"] == 1.0 and s["map_correct"]
+    assert s["odometry_model"]["E_d"] == pytest.approx(1.02, rel=2e-3)
+    assert s["odometry_model"]["E_b"] == pytest.approx(1.05, rel=1e-2)
+    assert s["calibrations"], "the PC-method ran"
+
+
+def test_simulated_and_live_step_by_step_api():
+    grid, gvg = build_world(SMALL)
+    params = RobotParams.from_uncertainty(0.05, gvg)
+    sim = Simulator(grid, gvg, params, seed=3)
+    slam = slam_for(params, SLAMConfig(strategy="dfs"), grid.resolution)
+    slam.start(sim.observe())
+    steps = 0
+    while (move := slam.next_move()) is not None and steps < 2000:
+        slam.process(sim.traverse(move))
+        steps += 1
+    assert slam.belief.n_open() == 0
+    assert len(slam.belief) == len(gvg)
