@@ -12,8 +12,9 @@ the odometry can tell them apart.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -59,13 +60,109 @@ def heading_variance(sigma_angle: float, degree: int) -> float:
 
 
 def fit_shift(edge_angles: np.ndarray, slot_angles: np.ndarray, shift: int) -> Alignment:
-    """Fit the heading for one cyclic shift (edge ``m`` -> slot ``(m + shift) mod deg``)."""
+    """Fit the heading for one cyclic shift (edge ``m`` -> slot ``(m + shift) mod deg``).
+
+    The straightforward one-shift reference; :func:`deterministic_alignments` fits every shift
+    of many candidates at once with the same arithmetic (``tests/test_associate_speed.py``
+    checks that the two agree bit for bit)."""
     deg = edge_angles.size
     slot_of = tuple(int((m + shift) % deg) for m in range(deg))
     diff = wrap(slot_angles[list(slot_of)] - edge_angles)
     heading = math.atan2(float(np.sum(np.sin(diff))), float(np.sum(np.cos(diff))))
     residual = float(np.max(np.abs(wrap(diff - heading))))
     return Alignment(heading=float(wrap(heading)), slot_of=slot_of, residual=residual)
+
+
+@functools.lru_cache(maxsize=64)
+def _shift_table(deg: int) -> np.ndarray:
+    """``(deg, deg)`` slot indices: row ``k`` is the slot of each edge under shift ``k``."""
+    table = (np.arange(deg)[None, :] + np.arange(deg)[:, None]) % deg
+    table.setflags(write=False)
+    return table
+
+
+#: From this many terms numpy sums a 1-D array pairwise with unrolled partial sums, in another
+#: order than a reduction over the last axis of a 3-D array; below it both add in index order.
+_PAIRWISE_FROM = 8
+
+
+def _row_sums(terms: np.ndarray) -> np.ndarray:
+    """Sums over the last axis, bit for bit as ``np.sum`` of each 1-D row would give them."""
+    if terms.shape[-1] < _PAIRWISE_FROM:
+        return terms.sum(axis=-1)
+    rows = terms.reshape(-1, terms.shape[-1])
+    return np.array([np.sum(row) for row in rows]).reshape(terms.shape[:-1])
+
+
+def _fit_all_shifts(edges: np.ndarray, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Headings (wrapped) and residuals of every cyclic shift of every candidate.
+
+    ``edges`` is ``(deg,)``, ``slots`` is ``(C, deg)``; both results are ``(C, deg)``, indexed
+    by candidate and shift. The arithmetic is :func:`fit_shift`'s, element by element (the
+    sums run over the last, contiguous axis in index order, as in the one-shift version).
+    """
+    diff = wrap(slots[:, _shift_table(edges.size)] - edges)  # (C, shift, edge)
+    sin_sum, cos_sum = _row_sums(np.sin(diff)), _row_sums(np.cos(diff))
+    # math.atan2, not np.arctan2: numpy's SIMD arctan2 differs from libm in the last bit, and
+    # the headings must equal the one-shift reference's exactly (same decisions downstream).
+    heading = np.fromiter(
+        map(math.atan2, sin_sum.ravel().tolist(), cos_sum.ravel().tolist()),
+        dtype=float,
+        count=sin_sum.size,
+    ).reshape(sin_sum.shape)
+    residual = np.abs(wrap(diff - heading[..., None])).max(axis=-1)
+    return wrap(heading), residual
+
+
+def _check_observation(obs: Observation, angle_tol: float) -> np.ndarray:
+    if not (math.isfinite(angle_tol) and angle_tol >= 0.0):
+        raise AssociationError(f"angle_tol must be finite and >= 0, got {angle_tol!r}")
+    edges = np.asarray(obs.edge_angles, dtype=float).reshape(-1)
+    if edges.size != obs.degree:
+        raise AssociationError(
+            f"observation: degree {obs.degree} but {edges.size} edge angles {edges.tolist()}"
+        )
+    return edges
+
+
+def _check_entry(obs: Observation) -> None:
+    if obs.arrival_index is None:
+        raise AssociationError("observation: entry_slots given but arrival_index is None")
+    if not 0 <= obs.arrival_index < obs.degree:
+        raise AssociationError(
+            f"observation: arrival_index {obs.arrival_index} out of range for degree {obs.degree}"
+        )
+
+
+def _passing(
+    obs: Observation,
+    heading: np.ndarray,
+    residual: np.ndarray,
+    angle_tol: float,
+    entry_slots: Iterable[int] | None,
+) -> list[Alignment]:
+    """One candidate's passing alignments from its ``(deg,)`` per-shift fits, in order of
+    increasing residual (ties in shift order)."""
+    deg = obs.degree
+    ok = residual <= angle_tol
+    if entry_slots is not None:
+        allowed = np.zeros(deg, dtype=bool)
+        allowed[[int(s) for s in entry_slots if 0 <= int(s) < deg]] = True
+        # Under shift k the arrival edge goes to slot (arrival_index + k) mod deg.
+        ok &= allowed[(obs.arrival_index + np.arange(deg)) % deg]
+    shifts = np.flatnonzero(ok)
+    if shifts.size == 0:
+        return []
+    order = shifts[np.argsort(residual[shifts], kind="stable")]
+    table = _shift_table(deg)
+    return [
+        Alignment(
+            heading=float(heading[k]),
+            slot_of=tuple(int(v) for v in table[k]),
+            residual=float(residual[k]),
+        )
+        for k in order
+    ]
 
 
 def deterministic_alignments(
@@ -94,31 +191,56 @@ def deterministic_alignments(
         Passing alignments in order of increasing residual; empty when the degree or the type
         differ.
     """
-    if not (math.isfinite(angle_tol) and angle_tol >= 0.0):
-        raise AssociationError(f"angle_tol must be finite and >= 0, got {angle_tol!r}")
-    edges = np.asarray(obs.edge_angles, dtype=float).reshape(-1)
-    if edges.size != obs.degree:
-        raise AssociationError(
-            f"observation: degree {obs.degree} but {edges.size} edge angles {edges.tolist()}"
-        )
-    if obs.degree != sig.degree or obs.node_type != sig.node_type or obs.degree == 0:
-        return []
-    allowed: set[int] | None = None
-    if entry_slots is not None:
-        allowed = {int(s) for s in entry_slots}
-        if obs.arrival_index is None:
-            raise AssociationError("observation: entry_slots given but arrival_index is None")
-        if not 0 <= obs.arrival_index < obs.degree:
-            raise AssociationError(
-                f"observation: arrival_index {obs.arrival_index} out of range for degree "
-                f"{obs.degree}"
-            )
-    found = []
-    for shift in range(obs.degree):
-        alignment = fit_shift(edges, sig.slot_angles, shift)
-        if alignment.residual > angle_tol:
-            continue
-        if allowed is not None and alignment.slot_of[obs.arrival_index] not in allowed:
-            continue
-        found.append(alignment)
-    return sorted(found, key=lambda a: a.residual)
+    (found,) = alignments_per_candidate(obs, [(sig, entry_slots)], angle_tol)
+    return found
+
+
+def alignments_per_candidate(
+    obs: Observation,
+    candidates: Sequence[tuple[NodeSignature, Iterable[int] | None]],
+    angle_tol: float,
+) -> list[list[Alignment]]:
+    """:func:`deterministic_alignments` of one observation against many candidates at once.
+
+    Parameters
+    ----------
+    obs
+        The arrival observation.
+    candidates
+        ``(signature, entry_slots)`` pairs (``entry_slots`` as in
+        :func:`deterministic_alignments`, ``None`` for no restriction).
+    angle_tol
+        Largest allowed absolute angle residual (radians).
+
+    Returns
+    -------
+    list of list of Alignment
+        One list per candidate, in the given order, equal to what
+        :func:`deterministic_alignments` returns for it.
+
+    Notes
+    -----
+    Degree and type are compared first, so candidates that cannot match cost nothing; every
+    cyclic shift of every remaining candidate is then fitted in one numpy evaluation on a
+    ``(C, deg, deg)`` array, and only passing alignments become records.
+    """
+    edges = _check_observation(obs, angle_tol)
+    out: list[list[Alignment]] = [[] for _ in candidates]
+    if obs.degree == 0:
+        return out
+    same = [
+        k
+        for k, (sig, _) in enumerate(candidates)
+        if sig.degree == obs.degree and sig.node_type == obs.node_type
+    ]
+    if not same:
+        return out
+    if any(candidates[k][1] is not None for k in same):
+        _check_entry(obs)
+    slots = np.stack([candidates[k][0].slot_angles for k in same])
+    headings, residuals = _fit_all_shifts(edges, slots)
+    # Skip the per-candidate work for rows where no shift passes (most rows in a big map).
+    for row in np.flatnonzero((residuals <= angle_tol).any(axis=1)):
+        k = same[row]
+        out[k] = _passing(obs, headings[row], residuals[row], angle_tol, candidates[k][1])
+    return out

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-from hsslam.associate.deterministic import deterministic_alignments
+from hsslam.associate.deterministic import alignments_per_candidate
 from hsslam.associate.odometry import OdometryTest
 from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
 from hsslam.associate.scan import scan_probability
@@ -96,8 +96,15 @@ def mlda(
     if len(set(nodes)) != len(nodes):
         raise AssociationError(f"candidates: node ids must be distinct, got {nodes}")
     det: list[Hypothesis] = []
-    for cand in cands:
-        for alignment in deterministic_alignments(obs, cand.signature, angle_tol, cand.entry_slots):
+    # All candidates' cyclic shifts in one numpy evaluation (same alignments, same order, as
+    # deterministic_alignments per candidate).
+    per_candidate = (
+        alignments_per_candidate(obs, [(c.signature, c.entry_slots) for c in cands], angle_tol)
+        if cands
+        else []
+    )
+    for cand, alignments in zip(cands, per_candidate, strict=True):
+        for alignment in alignments:
             det.append(Hypothesis(cand.node, alignment, math.nan, math.nan))
     odo: list[tuple[Hypothesis, Candidate]] = []
     by_node = {c.node: c for c in cands}

@@ -42,6 +42,7 @@ to up to ``trim * n`` outlier beams of any size (people, beams at depth disconti
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -178,6 +179,72 @@ def _surface(q: np.ndarray, dirs: np.ndarray, radius: float) -> _Surface:
     return _Surface(normals, anchors, offset_var, slope_var)
 
 
+@dataclass(frozen=True, eq=False)
+class _Stored:
+    """What the scan test derives from a stored scan alone (node frame): clipped ranges,
+    beam angles, which beams returned, whether the scan is a full turn, the return points,
+    their local surfaces, how far off a return an arrival return may lie (``reach``), and a
+    k-d tree of the returns. ``surface``, ``reach`` and ``tree`` are ``None`` when fewer than
+    ``MIN_BEAMS`` beams returned (the test then has no evidence)."""
+
+    ranges: np.ndarray
+    angles: np.ndarray
+    hit: np.ndarray
+    full: bool
+    q: np.ndarray
+    surface: _Surface | None
+    reach: np.ndarray | None
+    tree: cKDTree | None
+
+
+def _prepare_stored(scan: Scan) -> _Stored:
+    sr, sa = _clipped(scan, "sig_scan"), _beam_angles(scan)
+    s_hit = sr < scan.max_range * (1.0 - 1e-9)
+    s_full = bool(sr.size * scan.angle_increment >= TWO_PI * (1.0 - 1e-6))
+    q = _points(sr, sa, s_hit)
+    if q.shape[0] < MIN_BEAMS:
+        return _Stored(sr, sa, s_hit, s_full, q, None, None, None)
+    s_dirs = np.stack([np.cos(sa[s_hit]), np.sin(sa[s_hit])], axis=1)
+    surf = _surface(q, s_dirs, SURFACE_RADIUS)
+    # How far from its nearest stored return an arrival return may lie and still be on the
+    # surface that return saw: about the spacing of the stored returns there (the smaller of
+    # the two gaps, so that a depth jump next to a return does not count), plus a margin.
+    gaps = np.linalg.norm(np.diff(q, axis=0, append=q[:1]), axis=1)
+    reach = 0.6 * np.minimum(gaps, np.roll(gaps, 1)) + REACH_MARGIN
+    # Shared by every later test of this scan: nothing may write into them.
+    for arr in (sr, sa, s_hit, q, reach, *vars(surf).values()):
+        arr.setflags(write=False)
+    return _Stored(sr, sa, s_hit, s_full, q, surf, reach, cKDTree(q))
+
+
+#: Stored scans prepared recently, keyed by content (so a scan changed in place is prepared
+#: again). A node's stored scan is tested against every arrival that reaches the scan layer
+#: with that node as a candidate; its line fits cost several times the test itself.
+_STORED_CACHE: OrderedDict[tuple[bytes, float, float, float], _Stored] = OrderedDict()
+#: Entries kept (about 25 kB each for a 360-beam scan).
+STORED_CACHE_SIZE = 1024
+
+
+def _stored(scan: Scan) -> _Stored:
+    """The prepared stored scan, from the cache when this content was prepared before."""
+    ranges = np.asarray(scan.ranges)
+    key = (
+        ranges.dtype.str.encode() + ranges.tobytes(),
+        float(scan.angle_min),
+        float(scan.angle_increment),
+        float(scan.max_range),
+    )
+    hit = _STORED_CACHE.get(key)
+    if hit is not None:
+        _STORED_CACHE.move_to_end(key)
+        return hit
+    prepared = _prepare_stored(scan)
+    _STORED_CACHE[key] = prepared
+    if len(_STORED_CACHE) > STORED_CACHE_SIZE:
+        _STORED_CACHE.popitem(last=False)
+    return prepared
+
+
 def _blocked(
     ranges: np.ndarray, hit: np.ndarray, start: float, inc: float, full: bool, angles: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -243,23 +310,14 @@ def scan_test(
             raise AssociationError(f"{name}: must be finite and > 0, got {value!r}")
     if not 0.0 <= trim < 0.5:
         raise AssociationError(f"trim: must be in [0, 0.5), got {trim!r}")
-    sr, sa = _clipped(sig_scan, "sig_scan"), _beam_angles(sig_scan)
+    stored = _stored(sig_scan)
+    sr, sa, s_hit, s_full, q = stored.ranges, stored.angles, stored.hit, stored.full, stored.q
     orr, oa = _clipped(obs_scan, "obs_scan"), _beam_angles(obs_scan)
-    s_hit = sr < sig_scan.max_range * (1.0 - 1e-9)
     o_hit = orr < obs_scan.max_range * (1.0 - 1e-9)
-    s_full = sr.size * sig_scan.angle_increment >= TWO_PI * (1.0 - 1e-6)
     o_full = orr.size * obs_scan.angle_increment >= TWO_PI * (1.0 - 1e-6)
-    q = _points(sr, sa, s_hit)
     if q.shape[0] < MIN_BEAMS or np.count_nonzero(o_hit) < MIN_BEAMS:
         return ScanTest(1.0, 0.0, 0, 0, (0.0, 0.0, 0.0))
-    s_dirs = np.stack([np.cos(sa[s_hit]), np.sin(sa[s_hit])], axis=1)
-    surf = _surface(q, s_dirs, SURFACE_RADIUS)
-    # How far from its nearest stored return an arrival return may lie and still be on the
-    # surface that return saw: about the spacing of the stored returns there (the smaller of
-    # the two gaps, so that a depth jump next to a return does not count), plus a margin.
-    gaps = np.linalg.norm(np.diff(q, axis=0, append=q[:1]), axis=1)
-    reach = 0.6 * np.minimum(gaps, np.roll(gaps, 1)) + REACH_MARGIN
-    tree = cKDTree(q)
+    surf, reach, tree = stored.surface, stored.reach, stored.tree
     p_robot = _points(orr, oa, o_hit)
     o_miss_angles, s_miss_angles = oa[~o_hit], sa[~s_hit]
     sigma_free = math.sqrt(2.0) * sigma_range

@@ -142,6 +142,10 @@ class PoseGraph:
         self._nodes: set[int] = set()
         self._next_handle = 0
         self._isam = gtsam.ISAM2(self._isam_params(self._factorization))
+        # Joint marginals asked for since the solver last changed. MLDA asks for the same pair
+        # once per alignment of a candidate (a symmetric crossing has up to four), and each
+        # query walks the Bayes tree; any update or rebuild empties the cache.
+        self._joint_cache: dict[tuple[int, int], np.ndarray] = {}
 
     # ------------------------------------------------------------------ properties
 
@@ -355,19 +359,27 @@ class PoseGraph:
             raise self._as_backend_error(exc, "marginal") from None
 
     def joint_marginal(self, i: int, j: int) -> np.ndarray:
-        """6x6 joint covariance of (x_i, x_j), blocks ordered i then j, body frames."""
+        """6x6 joint covariance of (x_i, x_j), blocks ordered i then j, body frames.
+
+        Repeated queries of the same ordered pair between two changes of the graph are served
+        from a cache (the value is exactly the one iSAM2 gave the first time).
+        """
         i = self._require_node(as_node(i, "i"), "i")
         j = self._require_node(as_node(j, "j"), "j")
         if i == j:
             raise BackendError(f"i, j: joint marginal needs two distinct nodes, got {i} twice")
-        try:
-            joint = self._isam.jointMarginalCovariance([i, j])
-        except RuntimeError as exc:
-            raise self._as_backend_error(exc, "joint marginal") from None
-        # fullMatrix() orders blocks by sorted key, not by the order asked for.
-        return np.block(
-            [[joint.at(i, i), joint.at(i, j)], [joint.at(j, i), joint.at(j, j)]]
-        ).astype(float)
+        cached = self._joint_cache.get((i, j))
+        if cached is None:
+            try:
+                joint = self._isam.jointMarginalCovariance([i, j])
+            except RuntimeError as exc:
+                raise self._as_backend_error(exc, "joint marginal") from None
+            # fullMatrix() orders blocks by sorted key, not by the order asked for.
+            cached = np.block(
+                [[joint.at(i, i), joint.at(i, j)], [joint.at(j, i), joint.at(j, j)]]
+            ).astype(float)
+            self._joint_cache[(i, j)] = cached
+        return cached.copy()
 
     def mahalanobis_gate(self, i: int, j: int, delta: PoseLike, cov: np.ndarray) -> GateResult:
         """Gate a measured pose ``delta`` of ``j`` in the frame of ``i`` against the estimates.
@@ -576,6 +588,7 @@ class PoseGraph:
         removed: list[int],
         new_nodes: Iterable[int] = (),
     ) -> None:
+        self._joint_cache.clear()
         new_nodes = list(new_nodes)
         factors = [_make_factor(r) for r in records]
         graph = gtsam.NonlinearFactorGraph()
@@ -639,6 +652,7 @@ class PoseGraph:
 
     def _rebuild(self, values: gtsam.Values) -> None:
         """Make a fresh iSAM2 from the records at ``values`` and remap the slots."""
+        self._joint_cache.clear()
         isam = gtsam.ISAM2(self._isam_params(self._factorization))
         graph = self.factor_graph()
         try:
