@@ -128,6 +128,9 @@ def run_command(
     size_m: Annotated[float, typer.Option(help="Generated world's edge (m).")] = 3700.0,
     nodes: Annotated[int, typer.Option(help="Generated world's meet nodes.")] = 240,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    log_compression: Annotated[
+        str, typer.Option(help="run.mcap chunk compression: zstd, lz4 or none.")
+    ] = "zstd",
 ) -> None:
     """Simulate a robot mapping a world with HS-SLAM; write OUT/summary.json, run.mcap, map.png,
     graph.g2o, trajectory.tum, associations.csv and config.yaml."""
@@ -148,6 +151,7 @@ def run_command(
         config=cfg,
         out=out,
         progress=progress,
+        log_compression=log_compression,
     )
     _report(result, out)
 
@@ -171,6 +175,109 @@ def replay_command(
     cfg = SLAMConfig.from_yaml(config) if config is not None else None
     result = replay(log, config=cfg, out=out, map_path=map_yaml, progress=progress)
     _report(result, out)
+
+
+@app.command("sweep")
+def sweep_command(
+    out: OutDir,
+    uncertainty: Annotated[
+        str, typer.Option(help="Comma list of odometry uncertainties u (>= 0).")
+    ] = "0,0.05,0.1,0.15,0.2",
+    strategy: Annotated[
+        str, typer.Option(help="Comma list of strategies (rnna, rnna_compact, dfs, dfs_nearest).")
+    ] = "rnna,dfs",
+    seeds: Annotated[int, typer.Option(help="Seeds per grid point (one world each).")] = 10,
+    systematic: Annotated[
+        str, typer.Option(help="True E_d,E_b of the robot; several as ED,EB;ED,EB.")
+    ] = "1,1",
+    no_calibration: Annotated[
+        bool, typer.Option("--no-calibration", help="Turn the PC-method off.")
+    ] = False,
+    workers: Annotated[
+        int, typer.Option(help="Worker processes (local processes, or a Dask LocalCluster).")
+    ] = 1,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Address of a running Dask scheduler (tcp://HOST:PORT).")
+    ] = None,
+    executor: Annotated[
+        str | None,
+        typer.Option(
+            help="serial, processes or dask (default: serial, processes with --workers > 1, "
+            "dask with --scheduler)."
+        ),
+    ] = None,
+    timeout: Annotated[
+        float, typer.Option(help="Seconds to wait for the Dask scheduler to answer.")
+    ] = 10.0,
+    map_yaml: Annotated[
+        Path | None, typer.Option("--map", help="A ROS map.yaml (default: generate HSEs).")
+    ] = None,
+    size_m: Annotated[float, typer.Option(help="Generated world's edge (m).")] = 3700.0,
+    nodes: Annotated[int, typer.Option(help="Generated world's meet nodes.")] = 240,
+    world_seed: Annotated[
+        int | None,
+        typer.Option(help="One generated world for all runs (default: one per seed index)."),
+    ] = None,
+    root_seed: Annotated[int, typer.Option(help="Root of every run's seeds.")] = 0,
+    config: Annotated[Path | None, typer.Option(help="Base SLAM config YAML.")] = None,
+    figures: Annotated[bool, typer.Option(help="Write the sweep figures.")] = True,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+) -> None:
+    """Monte Carlo sweep over strategies, uncertainties, systematic errors and seeds; write
+    OUT/sweep.csv (resumable: a sweep started again skips its finished runs), OUT/sweep.json,
+    OUT/config.yaml, OUT/summary.csv and the figures (success, open_nodes, travel; PNG + SVG)."""
+    from hsslam.errors import ConfigError
+    from hsslam.eval.sweep import run_sweep
+    from hsslam.eval.sweep_spec import (
+        SweepSpec,
+        parse_float_list,
+        parse_strategies,
+        parse_systematics,
+    )
+    from hsslam.eval.sweep_stats import aggregate, format_groups, write_groups
+
+    if executor is None:
+        executor = "dask" if scheduler else ("processes" if workers > 1 else "serial")
+    if executor not in ("serial", "processes", "dask"):
+        raise ConfigError(f"option '--executor': unknown executor {executor!r}")
+    if workers < 1:
+        raise ConfigError(f"option '--workers': must be >= 1, got {workers}")
+    if not timeout > 0:
+        raise ConfigError(f"option '--timeout': must be > 0 seconds, got {timeout}")
+    cfg = _load_config(config, calibration=False if no_calibration else None)
+    spec = SweepSpec(
+        strategies=parse_strategies(strategy),
+        uncertainties=parse_float_list(uncertainty, "--uncertainty"),
+        systematics=parse_systematics(systematic),
+        seeds=seeds,
+        map=map_yaml,
+        size_m=size_m,
+        nodes=nodes,
+        root_seed=root_seed,
+        world_seed=world_seed,
+        config=cfg,
+    )
+    result = run_sweep(
+        spec,
+        out,
+        executor=executor,  # type: ignore[arg-type]
+        workers=workers,
+        scheduler=scheduler,
+        connect_timeout_s=timeout,
+        progress=progress,
+    )
+    groups = aggregate(result.records)
+    write_groups(out / "summary.csv", groups)
+    typer.echo(format_groups(groups))
+    written = ["sweep.csv", "sweep.json", "config.yaml", "summary.csv"]
+    if figures:
+        from hsslam.plot import plot_sweep
+
+        written += [p.name for p in plot_sweep(result.records, out)]
+    typer.echo(
+        f"{len(result.records)} runs ({result.ran} run now, {result.reused} already in the "
+        f"table) in {result.wall_time_s:.1f} s; wrote {out}/" + ", ".join(written)
+    )
 
 
 def _click_exceptions():

@@ -44,5 +44,13 @@ class CalibrationError(HSSLAMError):
     """The odometry calibration cannot run on the given data."""
 
 
+class AssociationError(HSSLAMError):
+    """Invalid input to the data association (bad angles, degree mismatch, bad thresholds)."""
+
+
+class ExploreError(HSSLAMError):
+    """An impossible request to the map belief or an exploration strategy."""
+
+
 class ConfigError(HSSLAMError):
     """An invalid configuration value or configuration file."""

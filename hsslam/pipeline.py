@@ -202,10 +202,14 @@ def run(
     config: SLAMConfig | None = None,
     out: Path | None,
     progress: bool = True,
+    log_compression: str = "zstd",
 ) -> RunResult:
     """A live run: simulate, map, log, evaluate, write outputs (see the module docstring).
 
-    With ``out=None`` nothing is written (no log, no files): what a sweep wants."""
+    With ``out=None`` nothing is written (no log, no files): what a sweep wants. The run log
+    is zstd-compressed one chunk per record by default: as crash-safe as an unchunked log
+    (each record is flushed as it is written), 2-3 times smaller, and indexed so that
+    Foxglove can seek (``"none"`` or ``"lz4"`` also work)."""
     config = config or SLAMConfig()
     began = time.perf_counter()
     grid, gvg = build_world(world)
@@ -224,7 +228,11 @@ def run(
     limit = MAX_TRAVERSALS_PER_EDGE * len(gvg.edges)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    log = RunLogWriter(out / "run.mcap", header) if out is not None else None
+    log = (
+        RunLogWriter(out / "run.mcap", header, compression=log_compression)
+        if out is not None
+        else None
+    )
     with _closing(log), _progress(2 * len(gvg.edges), progress, "mapping") as bar:
         first = sim.observe()
         if log is not None:

@@ -13,14 +13,10 @@ from typing import Literal
 
 import numpy as np
 
-from hsslam.errors import HSSLAMError
+from hsslam.errors import AssociationError
 from hsslam.robot.records import Observation, Scan
 
 TWO_PI = 2.0 * math.pi
-
-
-class AssociationError(HSSLAMError):
-    """Invalid input to the data association (bad angles, degree mismatch, bad thresholds)."""
 
 
 def wrap(angle: np.ndarray | float) -> np.ndarray | float:

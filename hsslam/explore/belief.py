@@ -27,12 +27,8 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 
-from hsslam.errors import HSSLAMError
+from hsslam.errors import ExploreError
 from hsslam.gvg.graph import NodeType
-
-
-class ExploreError(HSSLAMError):
-    """Invalid use of the map belief or of a strategy (unknown node, bad slot, ...)."""
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,9 @@ class Traversal:
         ``(dx, dy, dtheta)`` of the arrival pose in the departure frame from the encoders
         integrated with the robot's *nominal* parameters (metres, radians).
     covariance
-        ``(3, 3)`` first-order covariance of ``odometry`` in the departure frame.
+        ``(3, 3)`` covariance of ``odometry`` in the departure frame, additive
+        ``(x, y, theta)`` coordinates: first-order propagation plus the second-order
+        along-track term (see :mod:`hsslam.robot.covariance`).
     encoders
         ``(N, 2)`` raw per-step encoder distances (right, left) in nominal-parameter metres,
         turns included; calibration re-integrates these.
@@ -95,7 +97,8 @@ class Traversal:
     arrival
         The observation at the arrival node.
     truth
-        Ground truth; never read by the SLAM.
+        Ground truth; never read by the SLAM (``None`` for a log without it, e.g. from a
+        real robot).
     """
 
     step: int
@@ -105,4 +108,4 @@ class Traversal:
     encoders: np.ndarray
     length: float
     arrival: Observation
-    truth: TraversalTruth
+    truth: TraversalTruth | None
