@@ -9,13 +9,24 @@ from hsslam.eval.metrics import (
     map_equals_gvg,
     se2_alignment_rmse,
 )
+from hsslam.eval.sweep import SweepResult, run_one, run_sweep
+from hsslam.eval.sweep_spec import RunSpec, SweepSpec
+from hsslam.eval.sweep_table import SweepError, SweepRecord, read_table
 
 __all__ = [
     "Arrival",
     "AssociationCounts",
     "RunMetrics",
+    "RunSpec",
+    "SweepError",
+    "SweepRecord",
+    "SweepResult",
+    "SweepSpec",
     "classify_associations",
     "evaluate_run",
     "map_equals_gvg",
+    "read_table",
+    "run_one",
+    "run_sweep",
     "se2_alignment_rmse",
 ]

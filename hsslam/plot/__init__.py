@@ -9,5 +9,6 @@ this package never selects a GUI backend and plotting works on headless machines
 
 from hsslam.plot.gvg import plot_gvg
 from hsslam.plot.run import plot_run
+from hsslam.plot.sweep import plot_open_nodes, plot_success, plot_sweep, plot_travel
 
-__all__ = ["plot_gvg", "plot_run"]
+__all__ = ["plot_gvg", "plot_open_nodes", "plot_run", "plot_success", "plot_sweep", "plot_travel"]

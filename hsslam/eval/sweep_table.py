@@ -1,0 +1,299 @@
+"""The sweep table: one :class:`SweepRecord` per run, as a CSV file that is appended crash-safely.
+
+Each run's record is one physical CSV line (no field holds a newline), written with one
+``write`` and then flushed and ``fsync``\\ ed, so a process killed at any moment leaves the
+finished rows intact and at most one partial last line, which :func:`read_table` ignores
+and :class:`TableAppender` cuts off before appending again. Lists and mappings (the open
+nodes after each new node, the package versions) are compact JSON strings in one column.
+
+The columns are the fields of :class:`SweepRecord` in order: the run's spec, its results, and
+last the timing columns (:data:`TIMING_COLUMNS`), the only ones that differ between two
+executions of the same run. :func:`write_canonical` rewrites a table sorted by the spec
+(atomically: a temporary file and ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, get_type_hints
+
+from hsslam.errors import HSSLAMError
+from hsslam.eval.sweep_spec import RunSpec, sort_key
+
+
+class SweepError(HSSLAMError):
+    """A sweep cannot run: a table of another sweep, an executor that is missing or
+    unreachable."""
+
+
+@dataclass(frozen=True)
+class SweepRecord:
+    """One row of a sweep table: the run's spec and its summary, flattened.
+
+    Distances in metres; ``success_rate`` is a fraction (0-1); ``status`` is ``complete``,
+    ``step_limit``, ``diverged: ...`` or ``error: ...`` (a world or config the run refused; the
+    result fields are then NaN / 0).
+    """
+
+    key: str
+    strategy: str
+    overrides: str
+    uncertainty: float
+    E_d: float
+    E_b: float
+    seed_index: int
+    world_seed: int
+    sim_seed: int
+    status: str = "complete"
+    gvg_nodes: int = 0
+    gvg_edges: int = 0
+    mapped_nodes: int = 0
+    arrivals: int = 0
+    correct: int = 0
+    false_match: int = 0
+    missed_match: int = 0
+    ambiguous: int = 0
+    success_rate: float = math.nan
+    map_correct: bool = False
+    travel_length_m: float = math.nan
+    odometric_travel_m: float = math.nan
+    max_open_nodes: int = 0
+    node_ate_m: float = math.nan
+    rejected_closures: int = 0
+    calibrations: int = 0
+    est_E_d: float = math.nan
+    est_E_b: float = math.nan
+    open_nodes_after_new: str = "[]"
+    versions: str = "{}"
+    wall_time_s: float = math.nan
+    step_time_median_ms: float = math.nan
+    step_time_p95_ms: float = math.nan
+
+    @property
+    def sort_key(self) -> tuple:
+        """The canonical order (see :func:`hsslam.eval.sweep_spec.sort_key`)."""
+        return sort_key(
+            self.strategy, self.overrides, self.uncertainty, (self.E_d, self.E_b), self.seed_index
+        )
+
+    def open_nodes(self) -> list[int]:
+        """Open nodes after each new map node (the column decoded)."""
+        return [int(v) for v in json.loads(self.open_nodes_after_new)]
+
+
+COLUMNS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(SweepRecord))
+#: Columns that measure the machine, not the run; excluded when comparing tables.
+TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s", "step_time_median_ms", "step_time_p95_ms")
+_TYPES = get_type_hints(SweepRecord)
+
+
+def record_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> SweepRecord:
+    """Flatten a :func:`hsslam.pipeline.run` summary into a record of ``spec``."""
+    a = summary["associations"]
+    model = summary.get("odometry_model", {})
+    steps = summary.get("step_time_ms", {})
+    return SweepRecord(
+        **_spec_fields(spec),
+        status=_one_line(str(summary.get("status", "complete"))),
+        gvg_nodes=int(summary["gvg_nodes"]),
+        gvg_edges=int(summary["gvg_edges"]),
+        mapped_nodes=int(summary["mapped_nodes"]),
+        arrivals=int(summary["arrivals"]),
+        correct=int(a["correct"]),
+        false_match=int(a["false_match"]),
+        missed_match=int(a["missed_match"]),
+        ambiguous=int(a["ambiguous"]),
+        success_rate=float(summary["success_rate"]),
+        map_correct=bool(summary["map_correct"]),
+        travel_length_m=float(summary["travel_length_m"]),
+        odometric_travel_m=float(summary["odometric_travel_m"]),
+        max_open_nodes=int(summary["max_open_nodes"]),
+        node_ate_m=_float(summary.get("node_ate_m")),
+        rejected_closures=int(summary.get("rejected_closures", 0)),
+        calibrations=len(summary.get("calibrations", [])),
+        est_E_d=_float(model.get("E_d")),
+        est_E_b=_float(model.get("E_b")),
+        open_nodes_after_new=json.dumps([int(v) for v in summary["open_nodes_after_new"]]),
+        versions=json.dumps(summary.get("versions", {}), sort_keys=True, separators=(",", ":")),
+        wall_time_s=_float(summary.get("wall_time_s")),
+        step_time_median_ms=_float(steps.get("median")),
+        step_time_p95_ms=_float(steps.get("p95")),
+    )
+
+
+def record_of_error(spec: RunSpec, error: Exception) -> SweepRecord:
+    """The record of a run that refused its input (a deterministic outcome, not retried)."""
+    return SweepRecord(**_spec_fields(spec), status=_one_line(f"error: {error}"))
+
+
+def _spec_fields(spec: RunSpec) -> dict[str, Any]:
+    return {
+        "key": spec.key,
+        "strategy": spec.strategy,
+        "overrides": spec.overrides_json,
+        "uncertainty": spec.uncertainty,
+        "E_d": spec.systematic[0],
+        "E_b": spec.systematic[1],
+        "seed_index": spec.seed_index,
+        "world_seed": spec.world_seed,
+        "sim_seed": spec.sim_seed,
+    }
+
+
+def _float(value: Any) -> float:
+    return math.nan if value is None else float(value)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _parse(name: str, text: str, source: str) -> Any:
+    kind = _TYPES[name]
+    try:
+        if kind is bool:
+            if text not in ("true", "false"):
+                raise ValueError(text)
+            return text == "true"
+        if kind is int:
+            return int(text)
+        if kind is float:
+            return float(text)
+    except ValueError:
+        raise SweepError(f"{source}: column '{name}' has a bad value {text!r}") from None
+    return text
+
+
+def format_row(record: SweepRecord) -> str:
+    """One CSV line (ending in a newline) of ``record``."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([_format(getattr(record, c)) for c in COLUMNS])
+    return buf.getvalue()
+
+
+def _header() -> str:
+    return ",".join(COLUMNS) + "\n"
+
+
+def read_table(path: Path) -> list[SweepRecord]:
+    """The complete rows of a sweep table, in file order; a partial last line (a sweep
+    killed while writing) is ignored, a malformed complete row raises :class:`SweepError`."""
+    text = Path(path).read_text(encoding="utf-8")
+    complete = text[: text.rfind("\n") + 1]
+    if not complete:
+        return []
+    lines = complete.split("\n")[:-1]  # "\n" only: str.splitlines also splits at U+2028
+    if lines[0] + "\n" != _header():
+        raise SweepError(
+            f"{path}: not a sweep table of this hsslam version (header {lines[0][:60]!r}...)"
+        )
+    records = []
+    for number, row in enumerate(csv.reader(lines[1:]), start=2):
+        if len(row) != len(COLUMNS):
+            raise SweepError(
+                f"{path}: line {number} has {len(row)} fields, expected {len(COLUMNS)}"
+            )
+        source = f"{path}: line {number}"
+        values = {c: _parse(c, v, source) for c, v in zip(COLUMNS, row, strict=True)}
+        records.append(SweepRecord(**values))
+    return records
+
+
+def unique_by_key(records: Iterable[SweepRecord]) -> list[SweepRecord]:
+    """The first record of every key (a row can only repeat if two sweeps shared a table)."""
+    seen: dict[str, SweepRecord] = {}
+    for r in records:
+        seen.setdefault(r.key, r)
+    return list(seen.values())
+
+
+def canonical(records: Iterable[SweepRecord]) -> list[SweepRecord]:
+    """Unique records in canonical order."""
+    return sorted(unique_by_key(records), key=lambda r: r.sort_key)
+
+
+def write_canonical(path: Path, records: Iterable[SweepRecord]) -> Path:
+    """Atomically (re)write ``path`` with ``records`` unique and in canonical order."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8", newline="") as f:
+        f.write(_header())
+        for r in canonical(records):
+            f.write(format_row(r))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+    return path
+
+
+def _fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class TableAppender:
+    """Appends records to a table, one durable line each (see the module docstring).
+
+    Opening an existing table cuts a partial last line off; a new table gets the header."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            self._cut_partial_line()
+        fresh = not self.path.exists() or self.path.stat().st_size == 0
+        self._file = open(self.path, "a", encoding="utf-8", newline="")
+        if fresh:
+            self._durable(_header())
+
+    def _cut_partial_line(self) -> None:
+        data = self.path.read_bytes()
+        end = data.rfind(b"\n") + 1
+        if end < len(data):
+            with open(self.path, "r+b") as f:
+                f.truncate(end)
+                f.flush()
+                os.fsync(f.fileno())
+
+    def _durable(self, text: str) -> None:
+        self._file.write(text)
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def append(self, record: SweepRecord) -> None:
+        """Write ``record``'s line and make it durable before returning."""
+        self._durable(format_row(record))
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> TableAppender:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def comparable(records: Sequence[SweepRecord]) -> list[tuple]:
+    """The records without their timing columns, for comparing two executions."""
+    keep = [c for c in COLUMNS if c not in TIMING_COLUMNS]
+    return [tuple(_format(getattr(r, c)) for c in keep) for r in records]
