@@ -13,6 +13,7 @@ import math
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.stats import chi2
 
 from hsslam.associate import (
     Candidate,
@@ -25,6 +26,7 @@ from hsslam.associate import scan as scan_mod
 from hsslam.associate.deterministic import alignments_per_candidate, fit_shift
 from hsslam.associate.records import Alignment, wrap
 from hsslam.backend import PoseGraph
+from hsslam.backend.gate import chi2_sf
 from hsslam.robot.records import Observation, Scan
 
 EMPTY_SCAN = Scan(np.full(8, np.inf), -math.pi, math.pi / 4, 30.0)
@@ -213,3 +215,17 @@ def test_joint_marginal_cache_is_exact_and_emptied_by_an_update():
         else:
             fresh.add_between(r.i, r.j, r.measurement, r.covariance)
     np.testing.assert_allclose(fresh.joint_marginal(5, 1), closed, rtol=1e-9, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------ p-values
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    x=st.one_of(st.floats(-10.0, 2000.0), st.sampled_from([0.0, -0.0, math.inf])),
+    dof=st.one_of(st.just(3.0), st.floats(1.0, 2000.0)),
+)
+def test_chi2_sf_is_scipys_to_the_bit(x, dof):
+    got = chi2_sf(x, dof)
+    assert got == float(chi2.sf(x, dof))
+    assert 0.0 <= got <= 1.0

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
 
 from hsslam.associate.covariance import relative_measurement
 from hsslam.associate.records import Alignment
 from hsslam.backend import PoseGraph
+from hsslam.backend.gate import chi2_sf
 
 #: ``odo(candidate_node, alignment) -> (d2, p_value)``.
 OdometryTest = Callable[[int, Alignment], tuple[float, float]]
@@ -48,7 +48,7 @@ def odometry_probability(
         # A self-loop edge: x_i^-1 x_i is the identity whatever the estimate.
         e = np.asarray(gtsam.Pose2.Logmap(z.inverse()), dtype=float)
         d2 = float(e @ np.linalg.solve(np.asarray(cov, dtype=float), e))
-        return d2, float(chi2.sf(d2, 3))
+        return d2, chi2_sf(d2, 3)
     gate = graph.mahalanobis_gate(i, j, z, cov)
     return gate.d2, gate.p_value
 

@@ -41,6 +41,7 @@ to up to ``trim * n`` outlier beams of any size (people, beams at depth disconti
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -50,6 +51,7 @@ from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 from hsslam.associate.records import TWO_PI, AssociationError
+from hsslam.backend.gate import chi2_sf
 from hsslam.robot.records import Scan
 
 #: Fewer valid beams than this: the scan test has no evidence and returns p = 1.
@@ -108,6 +110,7 @@ def _clipped(scan: Scan, name: str) -> np.ndarray:
     return np.minimum(r, scan.max_range)
 
 
+@functools.lru_cache(maxsize=16)
 def _trimmed_moments(trim: float) -> tuple[float, float]:
     """Mean and variance of one term of a chi-square(1) sum trimmed at its ``1 - trim``
     quantile (per beam)."""
@@ -376,7 +379,7 @@ def scan_test(
     mean1, var1 = _trimmed_moments(trim)
     mean, var = n * mean1, n * var1
     scale, dof = var / (2.0 * mean), 2.0 * mean * mean / var
-    p = float(chi2.sf(stat / scale, dof))
+    p = chi2_sf(stat / scale, dof)
     return ScanTest(p, stat, n, kept, (float(d[0]), float(d[1]), float(d[2])))
 
 

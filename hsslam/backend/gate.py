@@ -9,9 +9,22 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2 as chi2_dist
+from scipy.special import chdtrc
 
 from hsslam.backend.records import GateResult
+
+
+def chi2_sf(x: float, dof: float) -> float:
+    """Chi-square survival function ``P(X > x)`` with ``dof`` degrees of freedom.
+
+    The same number as ``scipy.stats.chi2.sf(x, dof)`` (which calls the same special
+    function, bit for bit) without its argument handling, which costs about 30 times the
+    function itself and was a visible share of an association's odometry test. ``x < 0``
+    gives 1, NaN gives NaN, as there.
+    """
+    if x < 0.0:
+        return 1.0
+    return float(chdtrc(dof, x))
 
 
 def mahalanobis_gate(
@@ -56,7 +69,7 @@ def mahalanobis_gate(
     d2 = float(e @ np.linalg.solve(s, e))
     return GateResult(
         d2=d2,
-        p_value=float(chi2_dist.sf(d2, 3)),
+        p_value=chi2_sf(d2, 3),
         dof=3,
         innovation=e,
         innovation_covariance=s,

@@ -1,0 +1,207 @@
+"""Benchmark of the HS-SLAM pipeline: wall time and per-arrival step time against world size,
+side by side with the naive variant.
+
+Workload: the generated hyper-symmetric world at 240 (the paper's default, 3.7 km), 1,000 and
+4,000 GVG nodes, the edge scaled as ``3700 * sqrt(N / 240)`` metres so that the block pitch
+stays about 260 m; odometry uncertainty u = 0.2, seed 0, RNNA. Two variants of the SLAM run on
+the same world and the same simulated robot:
+
+* ``hsslam``: the default ``SLAMConfig()``: MLDA over the open nodes only, iSAM2 updates after
+  a closure;
+* ``naive``: ``SLAMConfig(candidates="all", batch_backend=True)``: every mapped node is a
+  candidate and a closure is followed by batch Levenberg-Marquardt over the whole graph.
+
+For each run the script prints the mapping wall time (the SLAM and the simulator, world
+building excluded, reported separately), the CPU time of the process over the same span (the
+more stable figure when other jobs share the machine), the per-arrival step time of
+``HSSLAM.process`` (median, p95, max), and the outcome (success rate, map_correct). The naive
+variant stops after ``--budget`` seconds of mapping (default 300 s); a run stopped that way is
+labelled ``budget`` with the number of arrivals it got through, and its step times are those
+measured so far (the early steps, on a small map: an underestimate of the full run's).
+
+Run: ``python benchmarks/bench_slam.py`` (about 15-30 minutes on a 2-core machine; the
+4,000-node world alone takes minutes to build). ``--nodes 240`` for the default world only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from hsslam.config import SLAMConfig
+from hsslam.eval.metrics import evaluate_run
+from hsslam.pipeline import MAX_TRAVERSALS_PER_EDGE, WorldSpec, build_world, slam_for
+from hsslam.robot import RobotParams, Simulator
+from hsslam.slam import SLAMError
+
+UNCERTAINTY = 0.2
+SEED = 0
+DEFAULT_NODES = (240, 1000, 4000)
+#: Edge of the 240-node default world (metres); larger worlds keep its block pitch.
+BASE_SIZE_M = 3700.0
+BASE_NODES = 240
+
+
+@dataclass(frozen=True)
+class Figures:
+    """One run's measurements."""
+
+    variant: str
+    nodes: int
+    gvg_nodes: int
+    status: str
+    arrivals: int
+    wall_s: float
+    cpu_s: float
+    step_ms: np.ndarray
+    success_rate: float
+    map_correct: bool | None
+
+
+def size_for(nodes: int) -> float:
+    """World edge (metres) with the default world's block pitch (about 260 m)."""
+    return BASE_SIZE_M * math.sqrt(nodes / BASE_NODES)
+
+
+def drive(grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: float) -> Figures:
+    """Map the world live, as :func:`hsslam.pipeline.run` does without outputs, stopping after
+    ``budget_s`` seconds of wall time."""
+    params = RobotParams.from_uncertainty(UNCERTAINTY, gvg)
+    sim = Simulator(grid, gvg, params, seed=SEED)
+    slam = slam_for(params, config, grid.resolution)
+    limit = MAX_TRAVERSALS_PER_EDGE * len(gvg.edges)
+    start_node = sim.node
+    truths: list[int] = []
+    status = "complete"
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    slam.start(sim.observe())
+    while True:
+        move = slam.next_move()
+        if move is None:
+            break
+        if len(truths) >= limit:
+            status = "step_limit"
+            break
+        if time.perf_counter() - wall0 > budget_s:
+            status = "budget"
+            break
+        t = sim.traverse(move)
+        truths.append(t.truth.to_node)
+        try:
+            slam.process(t)
+        except SLAMError:
+            status = "diverged"
+            break
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    done = len(slam.state.arrivals)
+    metrics = evaluate_run(
+        slam.state.arrivals,
+        truths[:done],
+        start_node,
+        slam.map_edges(),
+        slam.belief.n_open() == 0,
+        slam.estimates(),
+        gvg,
+    )
+    return Figures(
+        variant,
+        nodes,
+        len(gvg),
+        status,
+        done,
+        wall,
+        cpu,
+        np.array(slam.state.step_times_s) * 1000.0,
+        metrics.success_rate,
+        metrics.map_correct if status == "complete" else None,
+    )
+
+
+def row(f: Figures) -> str:
+    s = f.step_ms
+    med, p95, top = (
+        (float(np.median(s)), float(np.percentile(s, 95)), float(s.max())) if s.size else (0,) * 3
+    )
+    mc = "-" if f.map_correct is None else str(f.map_correct)
+    return (
+        f"{f.nodes:>6} {f.gvg_nodes:>5} {f.variant:<7} {f.status:<10} {f.arrivals:>6} "
+        f"{f.wall_s:>9.1f} {f.cpu_s:>9.1f} {med:>8.2f} {p95:>8.2f} {top:>9.1f} "
+        f"{f.success_rate:>8.3f} {mc:>6}"
+    )
+
+
+HEADER = (
+    f"{'N':>6} {'gvg':>5} {'variant':<7} {'status':<10} {'arriv':>6} {'wall_s':>9} "
+    f"{'cpu_s':>9} {'med_ms':>8} {'p95_ms':>8} {'max_ms':>9} {'success':>8} {'map_ok':>6}"
+)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--nodes", type=int, nargs="+", default=list(DEFAULT_NODES))
+    parser.add_argument(
+        "--budget", type=float, default=300.0, help="naive variant's mapping budget (s)"
+    )
+    parser.add_argument(
+        "--fast-budget", type=float, default=3600.0, help="default variant's budget (s)"
+    )
+    parser.add_argument("--no-naive", action="store_true", help="skip the naive variant")
+    args = parser.parse_args()
+    variants = [("hsslam", SLAMConfig(), args.fast_budget)]
+    if not args.no_naive:
+        variants.append(("naive", SLAMConfig(candidates="all", batch_backend=True), args.budget))
+    results: list[Figures] = []
+    print(f"u = {UNCERTAINTY}, seed {SEED}, RNNA; world edge 3700 * sqrt(N / 240) m")
+    for n in args.nodes:
+        size = size_for(n)
+        b0 = time.perf_counter()
+        grid, gvg = build_world(WorldSpec(size_m=size, nodes=n, seed=SEED))
+        print(
+            f"N = {n}: {size:.0f} m world, {len(gvg)} GVG nodes, {len(gvg.edges)} edges, "
+            f"built in {time.perf_counter() - b0:.1f} s",
+            flush=True,
+        )
+        for name, config, budget in variants:
+            f = drive(grid, gvg, config, name, n, budget)
+            results.append(f)
+            print("  " + row(f), flush=True)
+    print()
+    print(HEADER)
+    for f in results:
+        print(row(f))
+    print()
+    print("growth of the median and p95 step time from the smallest world (same variant):")
+    for name, _, _ in variants:
+        mine = [f for f in results if f.variant == name and f.step_ms.size]
+        if len(mine) < 2:
+            continue
+        base = mine[0]
+        for f in mine[1:]:
+            ratio_med = float(np.median(f.step_ms) / np.median(base.step_ms))
+            ratio_p95 = float(np.percentile(f.step_ms, 95) / np.percentile(base.step_ms, 95))
+            note = "" if f.status == "complete" else f" ({f.status}: first {f.arrivals} only)"
+            print(
+                f"  {name:<7} N {base.nodes} -> {f.nodes}: median x{ratio_med:.2f}, "
+                f"p95 x{ratio_p95:.2f}{note}"
+            )
+    print()
+    print("naive / hsslam at the same N (naive runs cut by the budget compare their steps so")
+    print("far with the full hsslam run):")
+    for n in args.nodes:
+        pair = {f.variant: f for f in results if f.nodes == n}
+        if "naive" in pair and "hsslam" in pair and pair["naive"].step_ms.size:
+            a, b = pair["hsslam"], pair["naive"]
+            per_arrival = (b.wall_s / max(b.arrivals, 1)) / (a.wall_s / max(a.arrivals, 1))
+            print(
+                f"  N {n}: median step x{np.median(b.step_ms) / np.median(a.step_ms):.1f}, "
+                f"p95 x{np.percentile(b.step_ms, 95) / np.percentile(a.step_ms, 95):.1f}, "
+                f"wall per arrival x{per_arrival:.1f} [{b.status}]"
+            )
+
+
+if __name__ == "__main__":
+    main()
