@@ -20,6 +20,7 @@ from hsslam.associate import (
     NodeSignature,
     angle_tolerance,
     deterministic_alignments,
+    mlda,
     scan_test,
 )
 from hsslam.associate import scan as scan_mod
@@ -229,3 +230,38 @@ def test_chi2_sf_is_scipys_to_the_bit(x, dof):
     got = chi2_sf(x, dof)
     assert got == float(chi2.sf(x, dof))
     assert 0.0 <= got <= 1.0
+
+
+def test_joint_marginals_of_many_candidates_match_the_pair_queries():
+    g = small_loop()
+    g.add_between(5, 0, (10.0, 0.0, math.pi / 3), np.diag([0.04, 0.04, 1e-3]))
+    many = g.joint_marginals(3, [0, 5, 1, 5, 3])
+    assert sorted(many) == [0, 1, 5]  # distinct, without the query node itself
+    for j, joint in many.items():
+        np.testing.assert_allclose(joint, g.joint_marginal(3, j), rtol=1e-9, atol=1e-15)
+    assert g.joint_marginals(3, [3]) == {}
+
+
+def test_mlda_calls_prefetch_once_with_the_deterministic_survivors():
+    plus = np.array([-math.pi, -math.pi / 2, 0.0, math.pi / 2])
+    tee = np.array([-math.pi, 0.0, math.pi / 2])
+    obs = Observation(4, "meet", plus, 0, EMPTY_SCAN)
+    cands = [
+        Candidate(9, NodeSignature(plus, "meet", EMPTY_SCAN), (0, 1)),
+        Candidate(4, NodeSignature(tee, "meet", EMPTY_SCAN), None),  # degree 3: filtered
+        Candidate(2, NodeSignature(plus, "meet", EMPTY_SCAN), None),
+    ]
+    calls: list[list[int]] = []
+
+    def odometry(node: int, alignment: Alignment) -> tuple[float, float]:
+        d2 = 1.0 + node + abs(alignment.heading)
+        return d2, float(chi2.sf(d2, 3))
+
+    with_prefetch = lambda node, alignment: odometry(node, alignment)  # noqa: E731
+    with_prefetch.prefetch = calls.append
+    plain = mlda(obs, cands, odometry, angle_tol=TOL, sigma_range=0.05, use_scan=False)
+    fetched = mlda(obs, cands, with_prefetch, angle_tol=TOL, sigma_range=0.05, use_scan=False)
+    assert calls == [[2, 9]]
+    assert fetched == plain
+    # Node 9 enters through slot 0 or 1 (2 shifts), node 2 through any (4 shifts).
+    assert plain.counts["deterministic"] == 6

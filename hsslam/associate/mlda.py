@@ -71,7 +71,9 @@ def mlda(
         Open map nodes with their signatures and unexplored slots.
     odometry
         ``odometry(node, alignment) -> (d2, p_value)``, e.g. a
-        :class:`~hsslam.associate.odometry.GraphOdometryTest` of this traversal.
+        :class:`~hsslam.associate.odometry.GraphOdometryTest` of this traversal. If it has a
+        ``prefetch(nodes)`` attribute, that is called once with the sorted distinct nodes of
+        the hypotheses that passed the deterministic layer, before any test.
     angle_tol
         Deterministic angle tolerance (radians), see
         :func:`~hsslam.associate.deterministic.angle_tolerance`.
@@ -106,6 +108,11 @@ def mlda(
     for cand, alignments in zip(cands, per_candidate, strict=True):
         for alignment in alignments:
             det.append(Hypothesis(cand.node, alignment, math.nan, math.nan))
+    # An odometry test may fetch what it needs for all hypotheses at once (one joint-marginal
+    # query for every candidate node, see PoseGraph.joint_marginals) when it offers `prefetch`.
+    prefetch = getattr(odometry, "prefetch", None)
+    if prefetch is not None and det:
+        prefetch(sorted({h.node for h in det}))
     odo: list[tuple[Hypothesis, Candidate]] = []
     by_node = {c.node: c for c in cands}
     for hyp in det:

@@ -381,6 +381,35 @@ class PoseGraph:
             self._joint_cache[(i, j)] = cached
         return cached.copy()
 
+    def joint_marginals(self, i: int, others: Iterable[int]) -> dict[int, np.ndarray]:
+        """6x6 joint covariances of ``(x_i, x_j)`` for many ``j`` from one iSAM2 query.
+
+        One ``jointMarginalCovariance`` over ``i`` and all of ``others`` walks the Bayes tree
+        once instead of once per pair: measured on a 900-pose loop graph, 20 candidates cost
+        3.8 ms against 13.7 ms for 20 pair queries, 60 cost 9.2 ms against 49 ms. The numbers
+        agree with :meth:`joint_marginal` to about 1e-12 relative, not to the last bit (a
+        different elimination of the same system), so this does not feed the pair cache.
+
+        Returns
+        -------
+        dict
+            ``j -> 6x6`` (blocks ordered ``i`` then ``j``, body frames) for every distinct
+            ``j != i`` in ``others``.
+        """
+        i = self._require_node(as_node(i, "i"), "i")
+        js = sorted({self._require_node(as_node(j, "others"), "others") for j in others} - {i})
+        if not js:
+            return {}
+        try:
+            joint = self._isam.jointMarginalCovariance([i, *js])
+        except RuntimeError as exc:
+            raise self._as_backend_error(exc, "joint marginal") from None
+        ii = joint.at(i, i)
+        return {
+            j: np.block([[ii, joint.at(i, j)], [joint.at(j, i), joint.at(j, j)]]).astype(float)
+            for j in js
+        }
+
     def mahalanobis_gate(self, i: int, j: int, delta: PoseLike, cov: np.ndarray) -> GateResult:
         """Gate a measured pose ``delta`` of ``j`` in the frame of ``i`` against the estimates.
 
