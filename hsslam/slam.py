@@ -365,13 +365,22 @@ class HSSLAM:
         self, visit: _Visit, odo: np.ndarray, cov: np.ndarray, degree: int
     ) -> Callable[[int, Alignment], tuple[float, float]]:
         avar = heading_variance(self.angle_sigma, degree)
+        # (performance) One iSAM2 joint-marginal query per arrival for all candidate nodes:
+        # mlda calls test.prefetch(nodes) once before the tests; every alignment of a node then
+        # shares its joint. Same decisions as pair queries (they agree to ~1e-12 relative).
+        joints: dict[int, np.ndarray] = {}
 
         def test(node: int, alignment: Alignment) -> tuple[float, float]:
             z, r = self._measurement(
                 odo, cov, visit.heading, alignment.heading, visit.heading_var, avar
             )
-            return odometry_probability(self.graph, visit.node, node, z, r)
+            joint = joints.get(node)
+            return odometry_probability(self.graph, visit.node, node, z, r, joint=joint)
 
+        def prefetch(nodes: list[int]) -> None:
+            joints.update(self.graph.joint_marginals(visit.node, nodes))
+
+        test.prefetch = prefetch  # type: ignore[attr-defined]
         return test
 
     def _add_factor(

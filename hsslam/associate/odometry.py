@@ -20,7 +20,7 @@ import numpy as np
 
 from hsslam.associate.covariance import relative_measurement
 from hsslam.associate.records import Alignment
-from hsslam.backend import PoseGraph
+from hsslam.backend import PoseGraph, mahalanobis_gate
 from hsslam.backend.gate import chi2_sf
 
 #: ``odo(candidate_node, alignment) -> (d2, p_value)``.
@@ -28,7 +28,12 @@ OdometryTest = Callable[[int, Alignment], tuple[float, float]]
 
 
 def odometry_probability(
-    graph: PoseGraph, i: int, j: int, z: gtsam.Pose2, cov: np.ndarray
+    graph: PoseGraph,
+    i: int,
+    j: int,
+    z: gtsam.Pose2,
+    cov: np.ndarray,
+    joint: np.ndarray | None = None,
 ) -> tuple[float, float]:
     """Squared Mahalanobis distance and chi-square(3) p-value of ``z`` against the graph.
 
@@ -43,13 +48,20 @@ def odometry_probability(
     cov
         3x3 covariance of ``z`` in gtsam's local convention (see
         :func:`hsslam.associate.covariance.relative_measurement`).
+    joint
+        The 6x6 joint marginal of ``(x_i, x_j)`` if already at hand (e.g. from
+        :meth:`PoseGraph.joint_marginals` for all candidates at once); by default the graph
+        is asked for it.
     """
     if i == j:
         # A self-loop edge: x_i^-1 x_i is the identity whatever the estimate.
         e = np.asarray(gtsam.Pose2.Logmap(z.inverse()), dtype=float)
         d2 = float(e @ np.linalg.solve(np.asarray(cov, dtype=float), e))
         return d2, chi2_sf(d2, 3)
-    gate = graph.mahalanobis_gate(i, j, z, cov)
+    if joint is None:
+        gate = graph.mahalanobis_gate(i, j, z, cov)
+    else:
+        gate = mahalanobis_gate(graph.estimate(i), graph.estimate(j), joint, z, cov)
     return gate.d2, gate.p_value
 
 
