@@ -265,3 +265,14 @@ def test_mlda_calls_prefetch_once_with_the_deterministic_survivors():
     assert fetched == plain
     # Node 9 enters through slot 0 or 1 (2 shifts), node 2 through any (4 shifts).
     assert plain.counts["deterministic"] == 6
+
+
+def test_joint_marginals_in_chunks_match_the_pair_queries(monkeypatch):
+    import hsslam.backend.pose_graph as pg
+
+    monkeypatch.setattr(pg, "MAX_JOINT_KEYS", 2)
+    g = small_loop()
+    many = g.joint_marginals(0, [5, 4, 3, 2, 1])
+    assert sorted(many) == [1, 2, 3, 4, 5]
+    for j, joint in many.items():
+        np.testing.assert_allclose(joint, g.joint_marginal(0, j), rtol=1e-9, atol=1e-15)
