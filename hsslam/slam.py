@@ -38,7 +38,14 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from hsslam.associate import Alignment, Candidate, NodeSignature, deterministic_alignments, mlda
+from hsslam.associate import (
+    Alignment,
+    Candidate,
+    Decision,
+    NodeSignature,
+    deterministic_alignments,
+    mlda,
+)
 from hsslam.associate.covariance import local_to_additive, relative_measurement
 from hsslam.associate.deterministic import heading_variance
 from hsslam.associate.odometry import odometry_probability
@@ -157,6 +164,9 @@ class HSSLAM:
         self._visit: _Visit | None = None
         self._last: tuple[_Visit, Traversal, _Visit] | None = None
         self._arrived_via: int | None = None
+        #: MLDA's decision for the latest arrival through an unexplored edge (for analysis:
+        #: every hypothesis that passed, with its d2 and scan p-value, and the layer counts).
+        self.last_decision: Decision | None = None
 
     # --- the record stream ----------------------------------------------------------------
     def start(self, obs: Observation) -> None:
@@ -250,6 +260,7 @@ class HSSLAM:
             gamma_s=self.config.gamma_s,
             use_scan=self.config.scan_test,
         )
+        self.last_decision = decision
         counts = dict(decision.counts)
         match = decision.match
         outcome = decision.kind
