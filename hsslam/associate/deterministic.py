@@ -134,35 +134,20 @@ def _check_entry(obs: Observation) -> None:
         )
 
 
+@functools.lru_cache(maxsize=64)
+def _slot_tuples(deg: int) -> tuple[tuple[int, ...], ...]:
+    """``Alignment.slot_of`` of every shift, as Python ints."""
+    return tuple(tuple(int(v) for v in row) for row in _shift_table(deg))
+
+
 def _passing(
-    obs: Observation,
-    heading: np.ndarray,
-    residual: np.ndarray,
-    angle_tol: float,
-    entry_slots: Iterable[int] | None,
+    heading: list[float], residual: list[float], ok: list[bool], deg: int
 ) -> list[Alignment]:
-    """One candidate's passing alignments from its ``(deg,)`` per-shift fits, in order of
-    increasing residual (ties in shift order)."""
-    deg = obs.degree
-    ok = residual <= angle_tol
-    if entry_slots is not None:
-        allowed = np.zeros(deg, dtype=bool)
-        allowed[[int(s) for s in entry_slots if 0 <= int(s) < deg]] = True
-        # Under shift k the arrival edge goes to slot (arrival_index + k) mod deg.
-        ok &= allowed[(obs.arrival_index + np.arange(deg)) % deg]
-    shifts = np.flatnonzero(ok)
-    if shifts.size == 0:
-        return []
-    order = shifts[np.argsort(residual[shifts], kind="stable")]
-    table = _shift_table(deg)
-    return [
-        Alignment(
-            heading=float(heading[k]),
-            slot_of=tuple(int(v) for v in table[k]),
-            residual=float(residual[k]),
-        )
-        for k in order
-    ]
+    """One candidate's passing alignments from its per-shift fits and pass flags, in order of
+    increasing residual (ties in shift order, as a stable sort of the shifts gives them)."""
+    slot_tuples = _slot_tuples(deg)
+    shifts = sorted((k for k in range(deg) if ok[k]), key=residual.__getitem__)
+    return [Alignment(heading[k], slot_tuples[k], residual[k]) for k in shifts]
 
 
 def deterministic_alignments(
@@ -239,8 +224,27 @@ def alignments_per_candidate(
         _check_entry(obs)
     slots = np.stack([candidates[k][0].slot_angles for k in same])
     headings, residuals = _fit_all_shifts(edges, slots)
-    # Skip the per-candidate work for rows where no shift passes (most rows in a big map).
-    for row in np.flatnonzero((residuals <= angle_tol).any(axis=1)):
-        k = same[row]
-        out[k] = _passing(obs, headings[row], residuals[row], angle_tol, candidates[k][1])
+    ok = residuals <= angle_tol
+    deg = obs.degree
+    # Only rows where some shift fits go on (few of them in a big map).
+    rows = np.flatnonzero(ok.any(axis=1))
+    if obs.arrival_index is not None:
+        # Under shift k the arrival edge goes to slot (arrival_index + k) mod deg: a shift
+        # passes only when that slot is one of the candidate's entry slots.
+        entry_of_shift = (obs.arrival_index + np.arange(deg)) % deg
+        for row in rows.tolist():
+            entry = candidates[same[row]][1]
+            if entry is not None:
+                allowed = np.zeros(deg, dtype=bool)
+                allowed[[int(e) for e in entry if 0 <= int(e) < deg]] = True
+                ok[row] &= allowed[entry_of_shift]
+        rows = rows[ok[rows].any(axis=1)]
+    for row, h, r, o in zip(
+        rows.tolist(),
+        headings[rows].tolist(),
+        residuals[rows].tolist(),
+        ok[rows].tolist(),
+        strict=True,
+    ):
+        out[same[row]] = _passing(h, r, o, deg)
     return out
