@@ -43,18 +43,23 @@ class SweepGroup:
 
 def aggregate(records: Iterable[SweepRecord]) -> list[SweepGroup]:
     """One group per (strategy, overrides, u, E_d, E_b), in canonical order."""
-    groups: dict[tuple, list[SweepRecord]] = defaultdict(list)
+    groups: dict[tuple[str, str, float, float, float], list[SweepRecord]] = defaultdict(list)
     for r in records:
         groups[(r.strategy, r.overrides, r.uncertainty, r.E_d, r.E_b)].append(r)
     return [_group(key, rows) for key, rows in sorted(groups.items())]
 
 
-def _group(key: tuple, rows: Sequence[SweepRecord]) -> SweepGroup:
+def _group(key: tuple[str, str, float, float, float], rows: Sequence[SweepRecord]) -> SweepGroup:
     ok = [r for r in rows if not r.status.startswith("error")]
     success = np.array([r.success_rate for r in ok]) if ok else np.array([np.nan])
     max_open = np.array([r.max_open_nodes for r in ok]) if ok else np.array([0])
+    strategy, overrides, uncertainty, e_d, e_b = key
     return SweepGroup(
-        *key,
+        strategy=strategy,
+        overrides=overrides,
+        uncertainty=uncertainty,
+        E_d=e_d,
+        E_b=e_b,
         runs=len(rows),
         success_mean=float(np.mean(success)),
         success_min=float(np.min(success)),
