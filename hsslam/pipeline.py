@@ -41,6 +41,12 @@ from hsslam.world import OccupancyGrid, hse, load_map
 #: broken by a wrong association can make the strategy wander for ever).
 MAX_TRAVERSALS_PER_EDGE = 12
 
+#: A run also stops once the map holds this many times the world's GVG nodes: missed matches
+#: then duplicate the world again and again, every arrival tests hundreds of open nodes, and
+#: the run would take hours to reach the traversal limit. The harness knows the world; the
+#: SLAM does not read this.
+MAX_MAP_GROWTH = 3
+
 
 def map_reference(path: Path) -> dict[str, Any]:
     """A run log's reference to a map: its path and the SHA-256 of the yaml and of the image
@@ -244,6 +250,9 @@ def run(
                 break
             if len(traversals) >= limit:
                 status = "step_limit"
+                break
+            if len(slam.belief) > MAX_MAP_GROWTH * len(gvg):
+                status = f"diverged: the map grew past {MAX_MAP_GROWTH} x the world's nodes"
                 break
             t = sim.traverse(move)
             if log is not None:
