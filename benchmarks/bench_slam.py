@@ -19,8 +19,15 @@ variant stops after ``--budget`` seconds of mapping (default 300 s); a run stopp
 labelled ``budget`` with the number of arrivals it got through, and its step times are those
 measured so far (the early steps, on a small map: an underestimate of the full run's).
 
-Run: ``python benchmarks/bench_slam.py`` (about 15-30 minutes on a 2-core machine; the
-4,000-node world alone takes minutes to build). ``--nodes 240`` for the default world only.
+The default variant is also stopped, after ``--fast-budget`` seconds (default 3600 s), and
+labelled the same way. Measured on a shared 2-core machine (load 6-9): the 240-node runs take
+12 s (default) and 23 s (naive) of CPU; at 1,000 nodes the default variant got through 4411
+of about 4700 arrivals in 600 s of wall time (122 s of CPU); the 4,000-node world takes about
+75 s to build. So the whole script runs for an hour or more; ``--nodes 240`` gives the default
+world only, ``--fast-budget`` and ``--budget`` cap each run.
+
+Run: ``python benchmarks/bench_slam.py [--nodes 240 1000 4000] [--budget 300]
+[--fast-budget 3600] [--no-naive]``.
 """
 
 from __future__ import annotations
