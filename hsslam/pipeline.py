@@ -373,8 +373,10 @@ def _finish(
     began: float,
     extra: dict[str, Any],
 ) -> RunResult:
+    # A traversal the SLAM could not take (a run stopped as diverged) has no arrival.
+    traversals = traversals[: len(slam.state.arrivals)]
     truths = [t.truth.to_node for t in traversals]
-    arrivals = slam.state.arrivals[: len(traversals)]
+    arrivals = slam.state.arrivals
     metrics = evaluate_run(
         arrivals,
         truths,
