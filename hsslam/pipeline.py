@@ -180,12 +180,21 @@ def slam_for(params: RobotParams, config: SLAMConfig, map_resolution: float = 0.
     different points of its cell staircase: the scan test's range noise is the sensor's and
     a quarter cell in quadrature (on the 2 m default world, sensor noise alone rejects a third
     of true revisits; see the closing note of the end-to-end issue)."""
+    # The wheel model is not the only error: each node's stored edge angles are one noisy
+    # measurement shared by every later visit (correlated heading errors the factors treat as
+    # independent), and the meet point is known to a cell. Without a floor for these, u = 0
+    # lost three revisits in four (800 m world: 26 % correct with a 1 mm / 1e-5 rad floor,
+    # 100 % with a quarter cell and 5 mrad, and unchanged at u = 0.02 and 0.2).
+    floor = (
+        max(params.cov_floor[0], 0.25 * map_resolution),
+        max(params.cov_floor[1], 0.005),
+    )
     model = OdometryModel(
         wheelbase=params.wheelbase,
         systematic=SystematicError(),
         k_r=params.k_r,
         k_l=params.k_l,
-        floor=params.cov_floor,
+        floor=floor,
     )
     scan_sigma = math.hypot(params.range_sigma, 0.25 * map_resolution)
     return HSSLAM(config, model, angle_sigma=params.angle_sigma, range_sigma=scan_sigma)

@@ -210,3 +210,10 @@ def test_simulated_and_live_step_by_step_api():
         steps += 1
     assert slam.belief.n_open() == 0
     assert len(slam.belief) == len(gvg)
+
+
+def test_no_random_error_still_maps_the_world():
+    """u = 0: the factors' floor covers the errors outside the wheel model (shared edge-angle
+    noise, the meet point known to a cell); without it three revisits in four were lost."""
+    result = run(SMALL, uncertainty=0.0, seed=0, out=None, progress=False)
+    assert result.summary["success_rate"] == 1.0 and result.summary["map_correct"]
