@@ -69,7 +69,9 @@ def test_physical_heading_closures_without_noise(
     assert abs(abs(rows.target[0]) - np.pi) < 1e-12
     np.testing.assert_allclose(theta, rows.target, atol=1e-9)
     assert abs(abs(theta.sum()) - np.pi) < 1e-9
-    assert len(rows.target) >= 3  # cuts were found on these edges
+    # The reversal and at least one drive piece; cuts are skipped where both drives do not
+    # roll straight around them (seen on 400 m edges: as few as one piece in 300 seeds).
+    assert len(rows.target) >= 2
 
 
 def test_noise_free_recovers_truth_exactly() -> None:
