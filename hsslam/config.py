@@ -39,7 +39,11 @@ class SLAMConfig(BaseModel):
         or ``dfs_nearest``.
     gamma_o
         Odometry-probability threshold: a candidate passes when the chi-square p-value (3 degrees
-        of freedom) of its Mahalanobis distance exceeds it.
+        of freedom) of its Mahalanobis distance exceeds it. 1e-6 (d2 < 30.7): at 20 % odometry
+        uncertainty the gate's tails are heavier than chi-square, and with 1e-3 two of ten
+        default worlds lost a true closure after ~800 arrivals and broke (seeds 4 and 6 of
+        ``hsslam sweep --uncertainty 0.2 --strategy rnna --seeds 10``); the scan layer removes
+        the wrong candidates the wider gate lets in.
     gamma_s
         Scan-probability threshold.
     angle_tolerance
@@ -87,7 +91,7 @@ class SLAMConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
 
     strategy: Strategy = Strategy.RNNA
-    gamma_o: float = Field(0.001, gt=0.0, lt=1.0)
+    gamma_o: float = Field(1e-6, gt=0.0, lt=1.0)
     gamma_s: float = Field(0.001, ge=0.0, lt=1.0)
     angle_tolerance: float | None = Field(None, gt=0.0, lt=3.2)
     angle_sigmas: float = Field(4.0, gt=0.0)
