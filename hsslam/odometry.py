@@ -28,7 +28,13 @@ import numpy as np
 
 from hsslam.associate.covariance import additive_to_local
 from hsslam.robot.covariance import odometry_covariance
-from hsslam.robot.kinematics import NO_ERROR, SystematicError, integrate, wrap_angle
+from hsslam.robot.kinematics import (
+    NO_ERROR,
+    SystematicError,
+    integrate,
+    step_jacobian,
+    wrap_angle,
+)
 
 
 def lie_covariance(
@@ -64,17 +70,8 @@ def lie_covariance(
     end = poses[-1]
     ds = 0.5 * (ds_r + ds_l)
     dth = (ds_r - ds_l) / wheelbase
-    half = 0.5 * dth
-    c, s = np.cos(half), np.sin(half)
-    h = ds / (2.0 * wheelbase)
-    # d(increment, in the start-of-step frame)/d(ds_r, ds_l)
-    du = np.empty((len(ds), 3, 2))
-    du[:, 0, 0] = 0.5 * c - h * s
-    du[:, 0, 1] = 0.5 * c + h * s
-    du[:, 1, 0] = 0.5 * s + h * c
-    du[:, 1, 1] = 0.5 * s - h * c
-    du[:, 2, 0] = 1.0 / wheelbase
-    du[:, 2, 1] = -1.0 / wheelbase
+    # d(increment, in the start-of-step frame)/d(ds_r, ds_l): the chord is at dth / 2.
+    du = step_jacobian(ds, 0.5 * dth, wheelbase)
     # B_k: rotate the translation part into the end-of-step frame (right perturbation).
     cd, sd = np.cos(dth), np.sin(dth)
     b = du.copy()

@@ -107,6 +107,22 @@ def integrate(
     return np.stack([x, y, theta], axis=1)
 
 
+def step_jacobian(ds: np.ndarray, angle: np.ndarray, wheelbase: float) -> np.ndarray:
+    """``(N, 3, 2)`` Jacobian of each midpoint step's pose change with respect to its wheel
+    distances ``(ds_r, ds_l)``, expressed in a frame where the step's chord has direction
+    ``angle`` (radians): ``ds`` is the step's mean wheel distance (metres)."""
+    c, s = np.cos(angle), np.sin(angle)
+    h = ds / (2.0 * wheelbase)
+    jac = np.empty((len(ds), 3, 2))
+    jac[:, 0, 0] = 0.5 * c - h * s
+    jac[:, 0, 1] = 0.5 * c + h * s
+    jac[:, 1, 0] = 0.5 * s + h * c
+    jac[:, 1, 1] = 0.5 * s - h * c
+    jac[:, 2, 0] = 1.0 / wheelbase
+    jac[:, 2, 1] = -1.0 / wheelbase
+    return jac
+
+
 def propagate(
     ds_r: np.ndarray,
     ds_l: np.ndarray,
@@ -136,16 +152,8 @@ def propagate(
     ds = 0.5 * (ds_r + ds_l)
     dth = (ds_r - ds_l) / wheelbase
     a = poses[:-1, 2] + 0.5 * dth
-    c, s = np.cos(a), np.sin(a)
-    h = ds / (2.0 * wheelbase)
     # F_u: d(step pose change, world)/d(ds_r, ds_l)   shape (N, 3, 2)
-    fu = np.empty((len(ds), 3, 2))
-    fu[:, 0, 0] = 0.5 * c - h * s
-    fu[:, 0, 1] = 0.5 * c + h * s
-    fu[:, 1, 0] = 0.5 * s + h * c
-    fu[:, 1, 1] = 0.5 * s - h * c
-    fu[:, 2, 0] = 1.0 / wheelbase
-    fu[:, 2, 1] = -1.0 / wheelbase
+    fu = step_jacobian(ds, a, wheelbase)
     # G_k: a heading error after step k moves the end position by d_theta x (end - p_{k+1}).
     rx = end[0] - poses[1:, 0]
     ry = end[1] - poses[1:, 1]
