@@ -228,7 +228,7 @@ class HSSLAM:
         )
         # The entry slot fixes the cyclic shift; the loose tolerance only keeps the fit.
         alignment = min(
-            (a for a in alignments if a.entry_slot(t.arrival.arrival_index) == entry),
+            alignments,  # entry_slots=(entry,) already fixed the arrival edge's slot
             key=lambda a: a.residual,
             default=None,
         )
