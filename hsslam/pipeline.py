@@ -41,11 +41,14 @@ from hsslam.world import OccupancyGrid, hse, load_map
 #: broken by a wrong association can make the strategy wander for ever).
 MAX_TRAVERSALS_PER_EDGE = 12
 
-#: A run also stops once the map holds this many times the world's GVG nodes: missed matches
-#: then duplicate the world again and again, every arrival tests hundreds of open nodes, and
-#: the run would take hours to reach the traversal limit. The harness knows the world; the
-#: SLAM does not read this.
-MAX_MAP_GROWTH = 3
+#: A run also stops once the map holds this many times the world's GVG nodes (it is then
+#: certainly wrong: a correct map has exactly the world's nodes). Missed matches duplicate the
+#: world again and again, every arrival tests hundreds of open nodes, and a broken run would
+#: take many minutes to reach the traversal limit (default world, DFS at u = 0.3: 1.1 s per
+#: arrival at 390 mapped nodes). Success rates of runs stopped here count the associations up
+#: to the stop; ``first_error`` and ``clean_fraction`` do not depend on this bound. The harness
+#: knows the world; the SLAM does not read this.
+MAX_MAP_GROWTH = 1.5
 
 
 def map_reference(path: Path) -> dict[str, Any]:
@@ -427,6 +430,8 @@ def _summary(
         },
         "success_rate": metrics.success_rate,
         "map_correct": metrics.map_correct,
+        "first_error_association": metrics.first_error,
+        "clean_fraction": metrics.clean_fraction,
         "travel_length_m": travel,
         "odometric_travel_m": slam.state.travel_m,
         "max_open_nodes": max(slam.state.open_after_new, default=slam.belief.n_open()),

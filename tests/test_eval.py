@@ -12,6 +12,7 @@ from hsslam.eval.metrics import (
     Arrival,
     classify_associations,
     evaluate_run,
+    first_error,
     map_equals_gvg,
     se2_alignment_rmse,
 )
@@ -109,3 +110,28 @@ def test_evaluate_run_perfect():
     m = evaluate_run(arrivals, truths, 0, [(0, 1), (1, 2), (2, 0), (0, 1)], True, est, gvg)
     assert m.success_rate == 1.0 and m.map_correct
     assert m.node_ate_m == pytest.approx(0.0, abs=1e-9)
+    assert m.first_error is None and m.clean_fraction == 1.0
+
+
+def test_first_error_skips_known_moves_and_counts_associations():
+    assert first_error(["correct", "known", "correct", "missed_match", "correct"]) == 2
+    assert first_error(["known", "false_match"]) == 0
+    assert first_error(["correct", "known"]) is None
+    assert first_error([]) is None
+
+
+def test_clean_fraction_of_a_broken_run():
+    gvg = triangle_gvg()  # 4 edges
+    arrivals = [
+        A(0, True, "new", 1),  # correct
+        A(1, False, "known", 0),
+        A(2, True, "new", 2),  # correct
+        A(3, True, "new", 3),  # true 1 already mapped: missed match (the first error)
+        A(4, True, "match", 1),  # correct again, but after the break
+    ]
+    truths = [1, 0, 2, 1, 1]
+    est = {m: np.zeros(3) for m in range(4)}
+    m = evaluate_run(arrivals, truths, 0, [(0, 1), (1, 2)], False, est, gvg)
+    assert m.first_error == 2
+    assert m.clean_fraction == pytest.approx(2 / 4)
+    assert m.success_rate == pytest.approx(3 / 4)

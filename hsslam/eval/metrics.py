@@ -11,6 +11,13 @@ when the robot reached a node; the ones through an unexplored edge are data asso
 
 A map node *is* the true node of the arrival that created it (or the start node for map node
 0). ``success_rate`` is ``correct / associations``.
+
+After the first wrong association a map is broken and later outcomes depend on how long the
+harness lets a broken run go on, so two figures do not: ``first_error`` (the 0-based index,
+among the associations, of the first one that is not correct; ``None`` if there is none) and
+``clean_fraction``, the associations made correctly before it over the world's GVG edges (a
+correct run makes one association per edge, so it reads "share of the mapping done before
+the map broke"; 1.0 for a correct run).
 """
 
 from __future__ import annotations
@@ -63,6 +70,15 @@ class RunMetrics:
     node_ate_m: float
     true_nodes_of_arrivals: list[int]
     outcomes: list[str]
+    first_error: int | None = None
+    clean_fraction: float = 1.0
+
+
+def first_error(verdicts: list[str]) -> int | None:
+    """Index among the associations (``known`` moves skipped) of the first verdict that is
+    not ``correct``, or ``None``."""
+    judged = [v for v in verdicts if v != "known"]
+    return next((i for i, v in enumerate(judged) if v != "correct"), None)
 
 
 def classify_associations(
@@ -156,6 +172,15 @@ def evaluate_run(
     ids = [m for m in sorted(estimates) if m in corr]
     est = np.array([estimates[m][:2] for m in ids]).reshape(-1, 2)
     tru = np.array([gvg.node(corr[m]).xy for m in ids]).reshape(-1, 2)
+    first = first_error(verdicts)
+    clean = counts.correct if first is None else first
     return RunMetrics(
-        counts, success, correct_map, se2_alignment_rmse(est, tru), list(true_nodes), verdicts
+        counts,
+        success,
+        correct_map,
+        se2_alignment_rmse(est, tru),
+        list(true_nodes),
+        verdicts,
+        first,
+        min(1.0, clean / len(gvg.edges)) if gvg.edges else 1.0,
     )

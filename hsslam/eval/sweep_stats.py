@@ -19,7 +19,8 @@ class SweepGroup:
     """Statistics over the seeds of one grid point.
 
     ``success_*`` are fractions (0-1) of correctly matched nodes; ``map_correct`` the fraction
-    of seeds whose map equals the GVG; ``max_open_*`` over the seeds' maximum open-node
+    of seeds whose map equals the GVG; ``clean_mean`` the mean share of the mapping done before
+    the first wrong association (:mod:`hsslam.eval.metrics`); ``max_open_*`` over the seeds' maximum open-node
     counts; travel in kilometres; ``incomplete`` counts seeds that stopped at the step limit,
     diverged or refused their input.
     """
@@ -34,6 +35,7 @@ class SweepGroup:
     success_min: float
     success_max: float
     map_correct: float
+    clean_mean: float
     max_open_median: float
     max_open_max: int
     travel_mean_km: float
@@ -65,6 +67,7 @@ def _group(key: tuple[str, str, float, float, float], rows: Sequence[SweepRecord
         success_min=float(np.min(success)),
         success_max=float(np.max(success)),
         map_correct=float(np.mean([r.map_correct for r in ok])) if ok else 0.0,
+        clean_mean=float(np.mean([r.clean_fraction for r in ok])) if ok else np.nan,
         max_open_median=float(np.median(max_open)),
         max_open_max=int(np.max(max_open)),
         travel_mean_km=float(np.mean([r.travel_length_m for r in ok]) / 1000.0) if ok else np.nan,
@@ -87,7 +90,7 @@ def format_groups(groups: Sequence[SweepGroup]) -> str:
     """A plain-text table of the groups (percentages, kilometres)."""
     head = (
         f"{'strategy':<14}{'u':>6}{'runs':>6}{'success % mean':>16}{'min':>7}"
-        f"{'map ok':>8}{'max open med':>14}{'max':>6}{'travel km':>11}{'stopped':>9}"
+        f"{'map ok':>8}{'clean %':>9}{'max open med':>14}{'max':>6}{'travel km':>11}{'stopped':>9}"
     )
     lines = [head]
     for g in groups:
@@ -96,7 +99,7 @@ def format_groups(groups: Sequence[SweepGroup]) -> str:
             name += f" sys={g.E_d:g},{g.E_b:g}"
         lines.append(
             f"{name:<14}{g.uncertainty:>6g}{g.runs:>6}{100 * g.success_mean:>16.1f}"
-            f"{100 * g.success_min:>7.1f}{100 * g.map_correct:>7.0f}%{g.max_open_median:>14g}"
+            f"{100 * g.success_min:>7.1f}{100 * g.map_correct:>7.0f}%{100 * g.clean_mean:>9.1f}{g.max_open_median:>14g}"
             f"{g.max_open_max:>6}{g.travel_mean_km:>11.1f}{g.incomplete:>9}"
         )
     return "\n".join(lines)

@@ -63,6 +63,8 @@ class SweepRecord:
     ambiguous: int = 0
     success_rate: float = math.nan
     map_correct: bool = False
+    first_error: int = -1
+    clean_fraction: float = math.nan
     travel_length_m: float = math.nan
     odometric_travel_m: float = math.nan
     max_open_nodes: int = 0
@@ -113,6 +115,8 @@ def record_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> SweepRecor
         ambiguous=int(a["ambiguous"]),
         success_rate=float(summary["success_rate"]),
         map_correct=bool(summary["map_correct"]),
+        first_error=_int_or(summary.get("first_error_association"), -1),
+        clean_fraction=_float(summary.get("clean_fraction")),
         travel_length_m=float(summary["travel_length_m"]),
         odometric_travel_m=float(summary["odometric_travel_m"]),
         max_open_nodes=int(summary["max_open_nodes"]),
@@ -127,6 +131,10 @@ def record_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> SweepRecor
         step_time_median_ms=_float(steps.get("median")),
         step_time_p95_ms=_float(steps.get("p95")),
     )
+
+
+def _int_or(value: Any, default: int) -> int:
+    return default if value is None else int(value)
 
 
 def record_of_error(spec: RunSpec, error: Exception) -> SweepRecord:
