@@ -20,7 +20,9 @@ def _run(capsys, *args):
 
 
 def test_world_and_gvg_commands(tmp_path, capsys):
-    code, out, _ = _run(capsys, "world", "hse", "--size-m", 800, "--nodes", 30, "--out", tmp_path / "w")
+    code, out, _ = _run(
+        capsys, "world", "hse", "--size-m", 800, "--nodes", 30, "--out", tmp_path / "w"
+    )
     assert code == 0 and (tmp_path / "w" / "map.yaml").is_file()
     code, out, _ = _run(capsys, "gvg", tmp_path / "w" / "map.yaml", "--out", tmp_path / "g")
     assert code == 0
@@ -40,7 +42,9 @@ def test_run_and_replay_commands(tmp_path, capsys):
     args = ("run", "--size-m", 800, "--nodes", 30, "--uncertainty", 0.05, "--no-progress")
     code, out, _ = _run(capsys, *args, "--out", tmp_path / "r")
     assert code == 0 and "success 100.0 %" in out and "map correct" in out
-    code, out, _ = _run(capsys, "replay", tmp_path / "r" / "run.mcap", "--out", tmp_path / "p", "--no-progress")
+    code, out, _ = _run(
+        capsys, "replay", tmp_path / "r" / "run.mcap", "--out", tmp_path / "p", "--no-progress"
+    )
     assert code == 0 and "success 100.0 %" in out
     first = (tmp_path / "r" / "associations.csv").read_text()
     assert (tmp_path / "p" / "associations.csv").read_text() == first
@@ -62,9 +66,11 @@ def test_run_and_replay_commands(tmp_path, capsys):
         (("gvg", "missing.yaml", "--out", "X"), 1, "missing.yaml"),
     ],
 )
-def test_bad_input_gives_one_line_and_non_zero_exit(tmp_path, capsys, monkeypatch, args, code, needle):
+def test_bad_input_gives_one_line_and_non_zero_exit(
+    tmp_path, capsys, monkeypatch, args, code, needle
+):
     monkeypatch.chdir(tmp_path)
-    got, out, err = _run(capsys, *args)
+    got, _out, err = _run(capsys, *args)
     assert got == code
     assert needle in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
