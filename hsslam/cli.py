@@ -99,6 +99,11 @@ def _report(result, out: Path) -> None:
         f"map {'correct' if s['map_correct'] else 'WRONG'}; travel {s['travel_length_m'] / 1000:.1f} km; "
         f"max open nodes {s['max_open_nodes']}; node ATE {s['node_ate_m']:.1f} m; {s['wall_time_s']:.1f} s"
     )
+    if s.get("first_error_association") is not None:
+        typer.echo(
+            f"first wrong association: number {s['first_error_association'] + 1} "
+            f"({100 * s['clean_fraction']:.1f} % of the world's edges mapped before it)"
+        )
     if s.get("status", "complete") != "complete":
         typer.echo(f"note: {s['status']}", err=True)
     typer.echo(f"wrote {out}/summary.json, associations.csv, map.png, graph.g2o, trajectory.tum")

@@ -54,6 +54,7 @@ def test_small_world_is_mapped_without_a_wrong_match(small_run):
     assert s["associations"]["correct"] == s["gvg_edges"]  # every edge's first traversal
     assert s["associations"]["false_match"] == s["associations"]["missed_match"] == 0
     assert s["success_rate"] == 1.0 and s["map_correct"] is True
+    assert s["first_error_association"] is None and s["clean_fraction"] == 1.0
     # RNNA drives every edge out and back, so travel is at least twice the edge lengths.
     total = sum(e.length for e in small_run.gvg.edges)
     assert s["travel_length_m"] >= 2 * total * 0.99
@@ -217,3 +218,26 @@ def test_no_random_error_still_maps_the_world():
     noise, the meet point known to a cell); without it three revisits in four were lost."""
     result = run(SMALL, uncertainty=0.0, seed=0, out=None, progress=False)
     assert result.summary["success_rate"] == 1.0 and result.summary["map_correct"]
+
+
+def test_a_broken_run_stops_and_reports_its_first_wrong_association():
+    """An unknown systematic error with the PC-method off breaks the small world at u = 0.2:
+    the run stops once the map holds 1.5 x the world's nodes, and the summary points at the
+    first association that was not correct."""
+    r = run(
+        SMALL,
+        uncertainty=0.2,
+        seed=0,
+        systematic=(1.02, 1.05),
+        config=SLAMConfig(calibration=False),
+        out=None,
+        progress=False,
+    )
+    s = r.summary
+    assert s["status"].startswith("diverged: the map grew past 1.5")
+    assert s["mapped_nodes"] > 1.5 * s["gvg_nodes"] and not s["map_correct"]
+    judged = [v for v in r.metrics.outcomes if v != "known"]
+    k = s["first_error_association"]
+    assert k is not None and judged[k] != "correct" and set(judged[:k]) == {"correct"}
+    assert s["clean_fraction"] == pytest.approx(k / s["gvg_edges"])
+    assert s["clean_fraction"] < s["success_rate"] < 1.0  # later right calls still count there
