@@ -53,6 +53,14 @@ class SLAMConfig(BaseModel):
         Sigmas of angular noise allowed by the derived tolerance.
     scan_test
         Whether to run the scan layer at all.
+    new_place_test
+        Keep a hypothesis that passed every layer only when it explains the odometry better
+        than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
+    new_place_min_tests
+        Scan tests against certainly different places needed before the new-place test is
+        used.
+    far_scan_tests
+        Such tests per arrival.
     calibration
         Re-calibrate odometry with the PC-method when RNNA completes a longer round trip.
     calibration_min_round_trips
@@ -96,6 +104,9 @@ class SLAMConfig(BaseModel):
     angle_tolerance: float | None = Field(None, gt=0.0, lt=3.2)
     angle_sigmas: float = Field(4.0, gt=0.0)
     scan_test: bool = True
+    new_place_test: bool = True
+    new_place_min_tests: int = Field(10, ge=1)
+    far_scan_tests: int = Field(3, ge=0)
     calibration: bool = True
     calibration_min_round_trips: int = Field(3, ge=1)
     calibration_noise_round_trips: int = Field(30, ge=2)

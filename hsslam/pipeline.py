@@ -443,6 +443,12 @@ def _summary(
             "p95": float(np.percentile(times, 95)) if len(times) else math.nan,
         },
         "rejected_closures": slam.state.rejected_closures,
+        "new_place_test": {
+            "far_scan_tests": slam.new_place.tests,
+            "far_scan_passes": slam.new_place.passes,
+            "look_alike": slam.new_place.look_alike,
+            "rejections": slam.state.new_place_rejections,
+        },
         "calibrations": [vars(c) for c in slam.state.calibrations],
         "odometry_model": {
             "E_d": slam.odometry.systematic.E_d,

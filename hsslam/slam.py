@@ -48,7 +48,8 @@ from hsslam.associate import (
 )
 from hsslam.associate.covariance import local_to_additive, relative_measurement
 from hsslam.associate.deterministic import heading_variance
-from hsslam.associate.odometry import odometry_probability
+from hsslam.associate.novelty import NewPlaceModel, place_density
+from hsslam.associate.odometry import gaussian_log_likelihood, odometry_gate
 from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.calibrate import RoundTrip, pc_method
 from hsslam.config import SLAMConfig, Strategy
@@ -114,6 +115,8 @@ class SLAMState:
     travel_m: float = 0.0
     calibrations: list[Calibration] = field(default_factory=list)
     rejected_closures: int = 0
+    #: Hypotheses that passed every layer and that the new-place test then removed.
+    new_place_rejections: int = 0
     visits: list[tuple[int, float]] = field(default_factory=list)
 
 
@@ -156,6 +159,8 @@ class HSSLAM:
         )
         self.belief = MapBelief()
         self.signatures: dict[int, NodeSignature] = {}
+        #: How often certainly different places pass the scan test (the new-place test).
+        self.new_place = NewPlaceModel(config.new_place_min_tests)
         self.state = SLAMState()
         self._strategy = make_strategy(config.strategy.value)
         self._factors: list[_Factor] = []
@@ -259,7 +264,11 @@ class HSSLAM:
             gamma_o=self.config.gamma_o,
             gamma_s=self.config.gamma_s,
             use_scan=self.config.scan_test,
+            log_new_place=self._log_new_place(),
+            far_scan_tests=self.config.far_scan_tests if self.config.new_place_test else 0,
         )
+        self.new_place.record(decision.far_scan)
+        self.state.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         self.last_decision = decision
         counts = dict(decision.counts)
         match = decision.match
@@ -297,6 +306,16 @@ class HSSLAM:
         self.belief.link(visit.node, depart_slot, node, t.arrival.arrival_index, length)
         self.state.open_after_new.append(self.belief.n_open())
         return Arrival(t.step, True, outcome, node, counts), arrive
+
+    def _log_new_place(self) -> float | None:
+        """``log(lambda * f)`` for MLDA's new-place test, or ``None`` while it is off."""
+        if not (self.config.new_place_test and self.config.scan_test and self.new_place.ready):
+            return None
+        lengths = [e.length for e in self.belief.edges()]
+        if not lengths:
+            return None
+        density = place_density(self.graph.estimates()[:, :2], float(np.median(lengths)))
+        return None if density is None else self.new_place.log_threshold(density)
 
     def _closure_increase(self, before: float) -> float:
         """The chi-square increase a closure caused, iterating iSAM2 further while it looks
@@ -374,19 +393,20 @@ class HSSLAM:
 
     def _odometry_test(
         self, visit: _Visit, odo: np.ndarray, cov: np.ndarray, degree: int
-    ) -> Callable[[int, Alignment], tuple[float, float]]:
+    ) -> Callable[[int, Alignment], tuple[float, float, float]]:
         avar = heading_variance(self.angle_sigma, degree)
         # (performance) One iSAM2 joint-marginal query per arrival for all candidate nodes:
         # mlda calls test.prefetch(nodes) once before the tests; every alignment of a node then
         # shares its joint. Same decisions as pair queries (they agree to ~1e-12 relative).
         joints: dict[int, np.ndarray] = {}
 
-        def test(node: int, alignment: Alignment) -> tuple[float, float]:
+        def test(node: int, alignment: Alignment) -> tuple[float, float, float]:
             z, r = self._measurement(
                 odo, cov, visit.heading, alignment.heading, visit.heading_var, avar
             )
-            joint = joints.get(node)
-            return odometry_probability(self.graph, visit.node, node, z, r, joint=joint)
+            gate = odometry_gate(self.graph, visit.node, node, z, r, joint=joints.get(node))
+            loglik = gaussian_log_likelihood(gate.d2, gate.innovation_covariance)
+            return gate.d2, gate.p_value, loglik
 
         def prefetch(nodes: list[int]) -> None:
             joints.update(self.graph.joint_marginals(visit.node, nodes))

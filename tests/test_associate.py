@@ -519,7 +519,14 @@ def test_mlda_none_one_two_candidates():
     # A plus (degree differs) and a far T: new, with the layer counts telling why.
     d = mlda(obs, [Candidate(3, sig_plus), Candidate(4, sig_t, (1,))], fake_odometry({}), **kw)
     assert d.kind == "new"
-    assert d.counts == {"candidates": 2, "deterministic": 1, "odometry": 0, "scan": 0, "nodes": 0}
+    assert d.counts == {
+        "candidates": 2,
+        "deterministic": 1,
+        "odometry": 0,
+        "scan": 0,
+        "place": 0,
+        "nodes": 0,
+    }
     # One T at the right place: a match, heading recovered.
     d = mlda(obs, [Candidate(4, sig_t, (1,))], fake_odometry({4: 0.5}), **kw)
     assert d.kind == "match"
@@ -536,7 +543,14 @@ def test_mlda_none_one_two_candidates():
     )
     assert d.kind == "ambiguous" and d.match is None
     assert [h.node for h in d.passing] == [9, 4]
-    assert d.counts == {"candidates": 2, "deterministic": 2, "odometry": 2, "scan": 2, "nodes": 2}
+    assert d.counts == {
+        "candidates": 2,
+        "deterministic": 2,
+        "odometry": 2,
+        "scan": 2,
+        "place": 2,
+        "nodes": 2,
+    }
     # The entry slot must be unexplored: with slot 1 explored, nothing is left.
     d = mlda(obs, [Candidate(4, sig_t, (0, 2))], fake_odometry({4: 0.5}), **kw)
     assert d.kind == "new" and d.counts["deterministic"] == 0
@@ -549,7 +563,14 @@ def test_mlda_scan_layer_rejects_other_geometry_and_odometry_picks_plus_heading(
     sig_closed = signature(T_SLOTS, scan=stored_scan(WORLDS["T_closed"], rng))
     d = mlda(obs, [Candidate(5, sig_closed)], fake_odometry({5: -1.0}), **kw)
     assert d.kind == "new"
-    assert d.counts == {"candidates": 1, "deterministic": 1, "odometry": 1, "scan": 0, "nodes": 0}
+    assert d.counts == {
+        "candidates": 1,
+        "deterministic": 1,
+        "odometry": 1,
+        "scan": 0,
+        "place": 0,
+        "nodes": 0,
+    }
     # Without the scan layer it would have been a (false) match.
     d = mlda(obs, [Candidate(5, sig_closed)], fake_odometry({5: -1.0}), use_scan=False, **kw)
     assert d.kind == "match"

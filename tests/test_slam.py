@@ -17,6 +17,8 @@ from hsslam.pipeline import WorldSpec, build_world, replay, run, slam_for
 from hsslam.robot import RobotParams, Simulator
 from hsslam.world import OccupancyGrid, save_map
 
+from .helpers import shared_map
+
 SMALL = WorldSpec(size_m=800.0, nodes=30, seed=0)
 
 SUMMARY_FIELDS = {
@@ -241,3 +243,47 @@ def test_a_broken_run_stops_and_reports_its_first_wrong_association():
     assert k is not None and judged[k] != "correct" and set(judged[:k]) == {"correct"}
     assert s["clean_fraction"] == pytest.approx(k / s["gvg_edges"])
     assert s["clean_fraction"] < s["success_rate"] < 1.0  # later right calls still count there
+
+
+def test_new_place_test_changes_nothing_where_scans_are_unique(small_run):
+    """On a generated world with rough walls no other place passes the scan test, the
+    look-alike rate stays 0 and the run is the same without the new-place test."""
+    place = small_run.summary["new_place_test"]
+    assert place["far_scan_tests"] > 20 and place["far_scan_passes"] == 0
+    assert place["look_alike"] == 0.0 and place["rejections"] == 0
+    off = run(
+        SMALL,
+        uncertainty=0.05,
+        seed=0,
+        config=SLAMConfig(new_place_test=False),
+        out=None,
+        progress=False,
+    )
+    assert off.summary["new_place_test"]["far_scan_tests"] == 0
+    assert [a.map_node for a in off.slam.state.arrivals] == [
+        a.map_node for a in small_run.slam.state.arrivals
+    ]
+
+
+@pytest.mark.slow
+def test_warehouse_lattice_needs_the_new_place_test():
+    """warehouse032 (identical racks on a 4 m lattice) at u = 0.05: other crossings pass
+    the scan test, and without the new-place test a new crossing next to a mapped one is
+    taken for it; with it the map is right."""
+    world = WorldSpec(map=shared_map("warehouse032"))
+    on = run(world, uncertainty=0.05, seed=0, config=SLAMConfig(), out=None, progress=False)
+    s = on.summary
+    assert s["success_rate"] == 1.0 and s["map_correct"] is True
+    place = s["new_place_test"]
+    assert place["far_scan_passes"] / place["far_scan_tests"] > 0.1  # look-alikes abound
+    assert place["rejections"] >= 1
+    off = run(
+        world,
+        uncertainty=0.05,
+        seed=0,
+        config=SLAMConfig(new_place_test=False),
+        out=None,
+        progress=False,
+    )
+    assert off.summary["map_correct"] is False
+    assert off.summary["associations"]["false_match"] >= 1

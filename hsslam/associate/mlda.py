@@ -33,6 +33,7 @@ import math
 from collections.abc import Iterable
 
 from hsslam.associate.deterministic import alignments_per_candidate
+from hsslam.associate.novelty import FAR_D2
 from hsslam.associate.odometry import OdometryTest
 from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
 from hsslam.associate.scan import scan_probability
@@ -60,6 +61,8 @@ def mlda(
     sigma_offset: float = 0.25,
     sigma_heading: float = 0.05,
     use_scan: bool = True,
+    log_new_place: float | None = None,
+    far_scan_tests: int = 0,
 ) -> Decision:
     """Associate an arrival observation with one of the candidate nodes, or with a new node.
 
@@ -70,7 +73,8 @@ def mlda(
     candidates
         Open map nodes with their signatures and unexplored slots.
     odometry
-        ``odometry(node, alignment) -> (d2, p_value)``, e.g. a
+        ``odometry(node, alignment) -> (d2, p_value)`` or ``(d2, p_value, log_likelihood)``
+        (the log density of the innovation, for the new-place test), e.g. a
         :class:`~hsslam.associate.odometry.GraphOdometryTest` of this traversal. If it has a
         ``prefetch(nodes)`` attribute, that is called once with the sorted distinct nodes of
         the hypotheses that passed the deterministic layer, before any test.
@@ -85,6 +89,14 @@ def mlda(
         Scan-test priors on the sensor offset (metres) and heading error (radians).
     use_scan
         Run the scan layer (off: every odometry survivor passes it, ``p_scan`` NaN).
+    log_new_place
+        ``log(lambda * f)`` of the new-place test (:mod:`hsslam.associate.novelty`): a
+        hypothesis that passed the scan layer is kept only when its odometry log-likelihood
+        exceeds it. ``None``: no such test.
+    far_scan_tests
+        Scan-test up to this many hypotheses the odometry puts beyond ``FAR_D2`` (the
+        nearest of them) and report in ``Decision.far_scan`` whether each passed: evidence of
+        how alike different places look. Only with ``use_scan``.
 
     Returns
     -------
@@ -114,13 +126,30 @@ def mlda(
     if prefetch is not None and det:
         prefetch(sorted({h.node for h in det}))
     odo: list[tuple[Hypothesis, Candidate]] = []
+    far: list[tuple[Hypothesis, Candidate]] = []
     by_node = {c.node: c for c in cands}
     for hyp in det:
-        d2, p = odometry(hyp.node, hyp.alignment)
+        result = odometry(hyp.node, hyp.alignment)
+        d2, p = float(result[0]), float(result[1])
+        loglik = float(result[2]) if len(result) > 2 else math.nan
+        tested = Hypothesis(hyp.node, hyp.alignment, d2, p, math.nan, loglik)
         if p > gamma_o:
-            odo.append(
-                (Hypothesis(hyp.node, hyp.alignment, float(d2), float(p)), by_node[hyp.node])
+            odo.append((tested, by_node[hyp.node]))
+        elif d2 > FAR_D2:
+            far.append((tested, by_node[hyp.node]))
+    far_scan: list[bool] = []
+    if use_scan and far_scan_tests > 0:
+        far.sort(key=lambda hc: hc[0].d2)
+        for hyp, cand in far[:far_scan_tests]:
+            p_far = scan_probability(
+                obs.scan,
+                hyp.alignment.heading,
+                cand.signature.scan,
+                sigma_range,
+                sigma_offset=sigma_offset,
+                sigma_heading=sigma_heading,
             )
+            far_scan.append(bool(p_far > gamma_s))
     passing: list[Hypothesis] = []
     for hyp, cand in odo:
         if not use_scan:
@@ -135,17 +164,29 @@ def mlda(
             sigma_heading=sigma_heading,
         )
         if p_scan > gamma_s:
-            passing.append(Hypothesis(hyp.node, hyp.alignment, hyp.d2, hyp.p_odometry, p_scan))
+            passing.append(
+                Hypothesis(
+                    hyp.node, hyp.alignment, hyp.d2, hyp.p_odometry, p_scan, hyp.log_likelihood
+                )
+            )
+    after_scan = len(passing)
+    if log_new_place is not None:
+        # A NaN log-likelihood (a test that does not give one) keeps the hypothesis.
+        passing = [h for h in passing if not h.log_likelihood <= log_new_place]
     passing.sort(key=lambda h: h.d2)
     counts = {
         "candidates": len(cands),
         "deterministic": len(det),
         "odometry": len(odo),
-        "scan": len(passing),
+        "scan": after_scan,
+        "place": len(passing),
         "nodes": len({h.node for h in passing}),
     }
+    seen = tuple(far_scan)
     if not passing:
-        return Decision("new", None, (), counts)
+        return Decision("new", None, (), counts, seen)
     if len(passing) == 1:
-        return Decision("match", (passing[0].node, passing[0].alignment), tuple(passing), counts)
-    return Decision("ambiguous", None, tuple(passing), counts)
+        return Decision(
+            "match", (passing[0].node, passing[0].alignment), tuple(passing), counts, seen
+        )
+    return Decision("ambiguous", None, tuple(passing), counts, seen)

@@ -22,20 +22,22 @@ from hsslam.associate.covariance import relative_measurement
 from hsslam.associate.records import Alignment
 from hsslam.backend import PoseGraph, mahalanobis_gate
 from hsslam.backend.gate import chi2_sf
+from hsslam.backend.records import GateResult
 
-#: ``odo(candidate_node, alignment) -> (d2, p_value)``.
-OdometryTest = Callable[[int, Alignment], tuple[float, float]]
+#: ``odo(candidate_node, alignment) -> (d2, p_value)``, optionally with a third element, the
+#: log density of the innovation (see :func:`gaussian_log_likelihood`).
+OdometryTest = Callable[[int, Alignment], tuple[float, ...]]
 
 
-def odometry_probability(
+def odometry_gate(
     graph: PoseGraph,
     i: int,
     j: int,
     z: gtsam.Pose2,
     cov: np.ndarray,
     joint: np.ndarray | None = None,
-) -> tuple[float, float]:
-    """Squared Mahalanobis distance and chi-square(3) p-value of ``z`` against the graph.
+) -> GateResult:
+    """The Mahalanobis gate of ``z`` against the graph, with the innovation and its covariance.
 
     Parameters
     ----------
@@ -55,13 +57,27 @@ def odometry_probability(
     """
     if i == j:
         # A self-loop edge: x_i^-1 x_i is the identity whatever the estimate.
+        r = np.asarray(cov, dtype=float)
         e = np.asarray(gtsam.Pose2.Logmap(z.inverse()), dtype=float)
-        d2 = float(e @ np.linalg.solve(np.asarray(cov, dtype=float), e))
-        return d2, chi2_sf(d2, 3)
+        d2 = float(e @ np.linalg.solve(r, e))
+        return GateResult(
+            d2=d2, p_value=chi2_sf(d2, 3), dof=3, innovation=e, innovation_covariance=r
+        )
     if joint is None:
-        gate = graph.mahalanobis_gate(i, j, z, cov)
-    else:
-        gate = mahalanobis_gate(graph.estimate(i), graph.estimate(j), joint, z, cov)
+        return graph.mahalanobis_gate(i, j, z, cov)
+    return mahalanobis_gate(graph.estimate(i), graph.estimate(j), joint, z, cov)
+
+
+def odometry_probability(
+    graph: PoseGraph,
+    i: int,
+    j: int,
+    z: gtsam.Pose2,
+    cov: np.ndarray,
+    joint: np.ndarray | None = None,
+) -> tuple[float, float]:
+    """Squared Mahalanobis distance and chi-square(3) p-value of :func:`odometry_gate`."""
+    gate = odometry_gate(graph, i, j, z, cov, joint)
     return gate.d2, gate.p_value
 
 

@@ -122,7 +122,8 @@ class Hypothesis:
     """One association hypothesis that passed a layer: a node under an alignment.
 
     ``p_odometry`` is the odometry test's chi-square p-value, ``d2`` its squared Mahalanobis
-    distance; ``p_scan`` the scan test's p-value (NaN when the scan test was not run).
+    distance, ``log_likelihood`` the log density of the odometry innovation (NaN when the test
+    does not give it); ``p_scan`` the scan test's p-value (NaN when the scan test was not run).
     """
 
     node: int
@@ -130,6 +131,7 @@ class Hypothesis:
     d2: float
     p_odometry: float
     p_scan: float = math.nan
+    log_likelihood: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -146,11 +148,16 @@ class Decision:
         Every hypothesis that passed all layers, best first (smallest ``d2``).
     counts
         Hypotheses left after each layer: ``candidates`` (candidate nodes offered),
-        ``deterministic``, ``odometry``, ``scan`` (node-alignment pairs; two headings of one
-        node are two hypotheses). ``nodes`` is the number of distinct nodes in ``passing``.
+        ``deterministic``, ``odometry``, ``scan``, ``place`` (node-alignment pairs; two
+        headings of one node are two hypotheses). ``nodes`` is the number of distinct nodes
+        in ``passing``.
+    far_scan
+        Whether each scan test against a certainly different place passed (see
+        :mod:`hsslam.associate.novelty`).
     """
 
     kind: Literal["new", "match", "ambiguous"]
     match: tuple[int, Alignment] | None
     passing: tuple[Hypothesis, ...] = ()
     counts: dict[str, int] = field(default_factory=dict)
+    far_scan: tuple[bool, ...] = ()

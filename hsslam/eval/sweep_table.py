@@ -70,6 +70,9 @@ class SweepRecord:
     max_open_nodes: int = 0
     node_ate_m: float = math.nan
     rejected_closures: int = 0
+    far_scan_tests: int = 0
+    far_scan_passes: int = 0
+    new_place_rejections: int = 0
     calibrations: int = 0
     est_E_d: float = math.nan
     est_E_b: float = math.nan
@@ -102,6 +105,7 @@ def record_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> SweepRecor
     a = summary["associations"]
     model = summary.get("odometry_model", {})
     steps = summary.get("step_time_ms", {})
+    place = summary.get("new_place_test", {})
     return SweepRecord(
         **_spec_fields(spec),
         status=_one_line(str(summary.get("status", "complete"))),
@@ -122,6 +126,9 @@ def record_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> SweepRecor
         max_open_nodes=int(summary["max_open_nodes"]),
         node_ate_m=_float(summary.get("node_ate_m")),
         rejected_closures=int(summary.get("rejected_closures", 0)),
+        far_scan_tests=int(place.get("far_scan_tests", 0)),
+        far_scan_passes=int(place.get("far_scan_passes", 0)),
+        new_place_rejections=int(place.get("rejections", 0)),
         calibrations=len(summary.get("calibrations", [])),
         est_E_d=_float(model.get("E_d")),
         est_E_b=_float(model.get("E_b")),

@@ -1,0 +1,102 @@
+"""MLDA's new-place test: is a match likelier than an unmapped place that looks the same?
+
+The odometry and scan layers test each hypothesis "the arrival is node ``c``" on its own: a
+p-value above a threshold. They never ask how likely the alternative is, that the robot stands
+at a place not mapped yet. Where scans tell places apart that does not matter: a wrong node
+fails the scan test. In a lattice of identical racks it does: a new crossing 4 m from a mapped
+one passes the scan test against it, and a gate of ``d2 < 30.7`` (``gamma_o = 1e-6``) reaches
+4 m as soon as the position is known to 0.75 m (warehouse032 at u = 0.05: the first wrong
+association, at arrival 306, was such a case, ``d2 = 11.4`` with a 1.2 m position sigma).
+
+Model. Under "node ``c``" the odometry innovation has the density ``N(e; 0, S)`` of the gate.
+Under "a new place", the arrival pose can be anywhere the world has nodes, with density
+``lambda`` (nodes per square metre, heading uniform: ``/ 2 pi``), *and* its scan must pass the
+test against ``c``'s stored scan by chance, which happens with probability ``f``. So a
+hypothesis that passed both layers is kept only when
+
+    log N(e; 0, S) > log(lambda * f).
+
+``lambda`` is the mapped nodes over the area they cover (their convex hull grown by half the
+median mapped edge length, :func:`place_density`). ``f`` is learned as the robot goes: in each
+arrival MLDA scan-tests a few hypotheses that the odometry rules out beyond doubt (``d2 >``
+:data:`FAR_D2`: certainly other places) and :class:`NewPlaceModel` counts how many pass; its
+estimate is the posterior mean under a Jeffreys prior, used once ``min_tests`` are in.
+
+Where scans are unique ``f`` tends to 0 and the test never fires (default world at u = 0.2:
+0 of 758 such tests passed, the smallest ``log N - log lambda`` of 163 true closures was
+-2.9, so the margin at the end of the run is ``log(1/f) - 2.9 = 4.7``); in warehouse032 ``f``
+was 0.27 and the wrong match above scores ``log N - log(lambda f) = -0.75`` while the true
+closures of that run scored 1.6 to 8.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+#: A hypothesis whose odometry ``d2`` exceeds this is a certainly different place
+#: (p < 1e-20): its scan test measures how often other places look the same.
+FAR_D2 = 100.0
+
+
+@dataclass
+class NewPlaceModel:
+    """Counts of scan tests against certainly different places, and what they imply."""
+
+    min_tests: int = 10
+    tests: int = 0
+    passes: int = 0
+
+    def record(self, passed: Iterable[bool]) -> None:
+        """Add the outcomes of scan tests against certainly different places."""
+        for p in passed:
+            self.tests += 1
+            self.passes += bool(p)
+
+    @property
+    def ready(self) -> bool:
+        """Enough tests for :attr:`look_alike`."""
+        return self.tests >= self.min_tests
+
+    @property
+    def look_alike(self) -> float:
+        """``f``: the probability that another place passes the scan test, as the one-sided
+        90 % Clopper-Pearson *lower* bound (0 while no such test has passed): the test may
+        only reject matches where look-alikes are shown to be common, never on a guess."""
+        if self.passes == 0:
+            return 0.0
+        from scipy.stats import beta
+
+        return float(beta.ppf(0.1, self.passes, self.tests - self.passes + 1))
+
+    def log_threshold(self, density: float) -> float:
+        """``log(lambda * f)`` for a place density ``lambda`` (per m^2 per radian); ``-inf``
+        (nothing rejected) while ``f`` is 0."""
+        f = self.look_alike
+        return math.log(density) + math.log(f) if f > 0.0 else -math.inf
+
+
+def place_density(xy: np.ndarray, spacing: float) -> float | None:
+    """Nodes per square metre per radian of heading: ``len(xy)`` over the area of the convex
+    hull of ``xy`` grown by ``spacing / 2`` (a Minkowski sum with a disk: hull area plus
+    perimeter times the radius plus the disk), over ``2 pi``. ``None`` for fewer than three
+    points or a non-positive spacing."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    pts = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(pts) < 3 or not (math.isfinite(spacing) and spacing > 0.0):
+        return None
+    r = 0.5 * spacing
+    try:
+        hull = ConvexHull(pts)
+        area, perimeter = float(hull.volume), float(hull.area)
+    except QhullError:  # collinear nodes: a segment of twice the spread
+        spread = float(np.ptp(pts @ np.linalg.svd(pts - pts.mean(0))[2][0]))
+        area, perimeter = 0.0, 2.0 * spread
+    return len(pts) / (area + perimeter * r + math.pi * r * r) / (2.0 * math.pi)
+
+
+__all__ = ["FAR_D2", "NewPlaceModel", "place_density"]

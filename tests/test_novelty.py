@@ -1,0 +1,114 @@
+"""The new-place test: place density, the look-alike rate, and its effect in MLDA."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.stats import beta
+
+from hsslam.associate import Candidate, mlda
+from hsslam.associate.novelty import FAR_D2, NewPlaceModel, place_density
+
+from .test_associate import PLUS_SLOTS, TOL, WORLDS, cast, observe, signature, stored_scan
+
+
+@given(
+    k=st.integers(2, 12),
+    m=st.integers(2, 12),
+    spacing=st.floats(0.5, 300.0),
+    theta=st.floats(-math.pi, math.pi),
+    shift=st.tuples(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4)),
+)
+def test_density_of_a_lattice_is_the_grown_rectangle(k, m, spacing, theta, shift):
+    """k x m nodes at ``spacing``: a (k-1)s x (m-1)s rectangle grown by s/2 (area plus
+    perimeter times s/2 plus a disk of radius s/2), whatever the rotation and translation."""
+    ij = np.array([(i, j) for i in range(k) for j in range(m)], dtype=float) * spacing
+    c, s = math.cos(theta), math.sin(theta)
+    xy = ij @ np.array([[c, s], [-s, c]]) + np.array(shift)
+    w, h, r = (k - 1) * spacing, (m - 1) * spacing, spacing / 2
+    want = k * m / (w * h + 2 * (w + h) * r + math.pi * r * r) / (2 * math.pi)
+    assert place_density(xy, spacing) == pytest.approx(want, rel=1e-6)
+
+
+def test_density_of_collinear_nodes_and_degenerate_input():
+    xy = np.array([[0.0, 0.0], [4.0, 0.0], [8.0, 0.0]])
+    # A segment of length 8 grown by 2: 2 * 8 * 2 + pi * 2^2.
+    assert place_density(xy, 4.0) == pytest.approx(3 / (32 + 4 * math.pi) / (2 * math.pi))
+    assert place_density(xy[:2], 4.0) is None
+    assert place_density(xy, 0.0) is None and place_density(xy, math.nan) is None
+
+
+@given(n=st.integers(1, 200))
+def test_look_alike_rate_is_a_lower_bound(n):
+    model = NewPlaceModel(min_tests=10)
+    model.record([False] * n)
+    assert model.look_alike == 0.0 and model.ready == (n >= 10)
+    assert model.log_threshold(1e-3) == -math.inf
+    every = NewPlaceModel()
+    every.record([True] * n)
+    # All n passed: the 90 % lower bound solves p^n = 0.1.
+    assert every.look_alike == pytest.approx(0.1 ** (1 / n), rel=1e-9)
+
+
+def test_look_alike_rate_of_a_warehouse_like_sample():
+    model = NewPlaceModel()
+    model.record([True] * 25 + [False] * 75)
+    f = model.look_alike
+    assert f == pytest.approx(beta.ppf(0.1, 25, 76))
+    assert 0.18 < f < 0.25  # below the sample's 0.25, as a lower bound must be
+    assert model.log_threshold(0.01) == pytest.approx(math.log(0.01 * f))
+
+
+def _plus_case(rng):
+    scan = cast(WORLDS["plus"], np.array([0.0, 0.0, 2.0]), rng, 0.05)
+    obs, _ = observe(PLUS_SLOTS, 2.0, arrival_slot=3, scan=scan)
+    return obs, signature(PLUS_SLOTS, scan=stored_scan(WORLDS["plus"], rng))
+
+
+def test_new_place_test_removes_a_match_a_look_alike_explains_better():
+    """Two identical pluses: node 6 where the odometry puts the robot (log-likelihood 2),
+    node 7 elsewhere but close enough for the gate (log-likelihood -6)."""
+    obs, sig = _plus_case(np.random.default_rng(21))
+
+    def odo(node, alignment):
+        if abs(math.remainder(alignment.heading - 2.0, 2 * math.pi)) > 0.1:
+            return 1e3, 0.0, -500.0
+        return {6: (0.5, 0.9, 2.0), 7: (16.0, 1e-3, -6.0)}[node]
+
+    kw = {"angle_tol": TOL, "sigma_range": 0.05, "gamma_o": 1e-6}
+    cands = [Candidate(6, sig), Candidate(7, sig)]
+    assert mlda(obs, cands, odo, **kw).kind == "ambiguous"
+    d = mlda(obs, cands, odo, log_new_place=-3.0, **kw)
+    assert d.kind == "match" and d.match[0] == 6
+    assert d.counts["scan"] == 2 and d.counts["place"] == 1
+    # Only node 7: the new place is likelier, so the arrival is a new node.
+    d = mlda(obs, cands[1:], odo, log_new_place=-3.0, **kw)
+    assert d.kind == "new" and d.counts["scan"] == 1 and d.counts["place"] == 0
+    # An odometry test without a log-likelihood is never removed by it.
+    d = mlda(obs, cands[1:], lambda n, a: odo(n, a)[:2], log_new_place=-3.0, **kw)
+    assert d.kind != "new"
+
+
+def test_far_hypotheses_are_scan_tested_and_reported():
+    """The three wrong headings of a plus are certainly other places for the odometry
+    (d2 > FAR_D2); the scan of a symmetric plus passes them all, the closed T's fails."""
+    rng = np.random.default_rng(22)
+    obs, sig = _plus_case(rng)
+
+    def odo(node, alignment):
+        ok = abs(math.remainder(alignment.heading - 2.0, 2 * math.pi)) < 0.1
+        return (0.5, 0.9, 0.0) if ok else (FAR_D2 + 1.0, 0.0, -60.0)
+
+    kw = {"angle_tol": TOL, "sigma_range": 0.05}
+    d = mlda(obs, [Candidate(6, sig)], odo, far_scan_tests=2, **kw)
+    assert d.kind == "match" and d.far_scan == (True, True)
+    d = mlda(obs, [Candidate(6, sig)], odo, far_scan_tests=5, **kw)
+    assert d.far_scan == (True, True, True)
+    assert mlda(obs, [Candidate(6, sig)], odo, **kw).far_scan == ()
+    assert (
+        mlda(obs, [Candidate(6, sig)], odo, far_scan_tests=3, use_scan=False, **kw).far_scan == ()
+    )
