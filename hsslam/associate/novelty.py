@@ -19,14 +19,16 @@ hypothesis that passed both layers is kept only when
 ``lambda`` is the mapped nodes over the area they cover (their convex hull grown by half the
 median mapped edge length, :func:`place_density`). ``f`` is learned as the robot goes: in each
 arrival MLDA scan-tests a few hypotheses that the odometry rules out beyond doubt (``d2 >``
-:data:`FAR_D2`: certainly other places) and :class:`NewPlaceModel` counts how many pass; its
-estimate is the posterior mean under a Jeffreys prior, used once ``min_tests`` are in.
+:data:`FAR_D2`: certainly other places) and :class:`NewPlaceModel` counts how many pass. The
+test uses a one-sided 90 % lower confidence bound of ``f``, which is 0 until one such test has
+passed: it may only reject a match where look-alikes are shown to be common. (With a posterior
+mean instead, DFS on the default world lost a true closure after a long loop, at ``d2 ~ 20``
+with a covariance of hundreds of metres, while ``f`` was still guessed from a few tests.)
 
-Where scans are unique ``f`` tends to 0 and the test never fires (default world at u = 0.2:
-0 of 758 such tests passed, the smallest ``log N - log lambda`` of 163 true closures was
--2.9, so the margin at the end of the run is ``log(1/f) - 2.9 = 4.7``); in warehouse032 ``f``
-was 0.27 and the wrong match above scores ``log N - log(lambda f) = -0.75`` while the true
-closures of that run scored 1.6 to 8.
+Measured (seed 0): on the default world at u = 0.2 (RNNA) 0 of 1128 far tests passed, so the
+test never fired and the run is the one without it; on warehouse032 at u = 0.05, 82 of 360
+passed (``f`` = 0.20), the test removed 2 hypotheses and all 164 associations were right,
+against a false match at association 124 without it.
 """
 
 from __future__ import annotations
