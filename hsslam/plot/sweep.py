@@ -63,14 +63,17 @@ def _seeds_note(rows: Sequence[SweepRecord]) -> str:
 def plot_success(records: Records, path: str | Path, *, dpi: int = 150) -> list[Path]:
     """Fig. 10: the percentage of correctly matched nodes (``success_rate`` x 100) against the
     odometry uncertainty u (percent), one line per strategy: the median over seeds, a band
-    from the worst to the best seed, and the mean as open markers. Returns the PNG and SVG."""
+    from the worst to the best seed, the mean as open markers, and dashed the share of seeds
+    whose whole map is right (``map_correct``). Returns the PNG and SVG."""
     rows = _records(records)
     fig = new_figure(6.4, 4.4)
     ax = fig.add_subplot()
     for colour, (label, group) in zip(_COLOURS * 4, _by_label(rows).items(), strict=False):
         per_u: dict[float, list[float]] = defaultdict(list)
+        maps: dict[float, list[bool]] = defaultdict(list)
         for r in group:
             per_u[r.uncertainty].append(100.0 * r.success_rate)
+            maps[r.uncertainty].append(bool(r.map_correct))
         us = sorted(per_u)
         x = 100.0 * np.array(us)
         values = [np.array(per_u[u]) for u in us]
@@ -80,8 +83,16 @@ def plot_success(records: Records, path: str | Path, *, dpi: int = 150) -> list[
         )
         ax.plot(x, median, "-o", color=colour, ms=4, label=f"{label} (median, min-max band)")
         ax.plot(x, [v.mean() for v in values], "o", mfc="none", color=colour, ms=7, lw=0)
+        ax.plot(
+            x,
+            [100.0 * float(np.mean(maps[u])) for u in us],
+            "--",
+            color=colour,
+            lw=1,
+            label=f"{label}: seeds with the map right",
+        )
     ax.set_xlabel("odometry uncertainty u (%)")
-    ax.set_ylabel("correctly matched nodes (%)")
+    ax.set_ylabel("correctly matched nodes / seeds with the map right (%)")
     ax.set_ylim(-2, 102)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
