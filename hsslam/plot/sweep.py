@@ -114,7 +114,9 @@ def plot_open_nodes(
     """Fig. 11: open nodes against mapped nodes at one uncertainty (default: the one nearest
     0.2), one line per strategy, from the ``open_nodes_after_new`` column (the count after each
     new map node; the start node makes the first new node the second mapped one). The line is
-    the median over the seeds that mapped that many nodes, the band min to max."""
+    the median over the seeds, drawn while at least half of them mapped that many nodes, the
+    band min to max; runs that go on past that (maps broken by missed matches, which grow past
+    the world) are thin lines of their own."""
     rows = _records(records)
     u = nearest_uncertainty(rows) if uncertainty is None else uncertainty
     rows = [r for r in rows if r.uncertainty == u]
@@ -132,7 +134,18 @@ def plot_open_nodes(
         ax.fill_between(
             x, np.nanmin(stacked, axis=0), np.nanmax(stacked, axis=0), color=colour, alpha=0.15
         )
-        ax.plot(x, np.nanmedian(stacked, axis=0), color=colour, lw=1.5, label=f"{label} (median)")
+        reached = np.sum(~np.isnan(stacked), axis=0)
+        half = reached * 2 >= len(series)
+        ax.plot(
+            x[half],
+            np.nanmedian(stacked[:, half], axis=0),
+            color=colour,
+            lw=1.5,
+            label=f"{label} (median)",
+        )
+        for s in series:
+            if len(s) > int(np.count_nonzero(half)):
+                ax.plot(np.arange(len(s)) + 2, s, color=colour, lw=0.6, alpha=0.6)
     ax.set_xlabel("mapped nodes")
     ax.set_ylabel("open nodes")
     ax.grid(alpha=0.3)
