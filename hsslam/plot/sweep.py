@@ -159,8 +159,10 @@ def plot_open_nodes(
 
 def plot_travel(records: Records, path: str | Path, *, dpi: int = 150) -> list[Path]:
     """Distance driven (kilometres, from ground truth) per strategy at every uncertainty: a box
-    plot over seeds (box: quartiles, whiskers: 1.5 IQR, points beyond)."""
-    rows = _records(records)
+    plot over the seeds whose run closed the map (``status`` complete; a run stopped as
+    diverged drove an arbitrary distance), box: quartiles, whiskers: 1.5 IQR, points beyond."""
+    everything = _records(records)
+    rows = [r for r in everything if r.status == "complete"]
     groups = _by_label(rows)
     us = sorted({r.uncertainty for r in rows})
     fig = new_figure(max(6.4, 0.9 * len(us) * max(len(groups), 1)), 4.4)
@@ -188,7 +190,9 @@ def plot_travel(records: Records, path: str | Path, *, dpi: int = 150) -> list[P
     ax.set_ylabel("travel length (km)")
     ax.grid(alpha=0.3, axis="y")
     ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"Distance driven to close the map ({_seeds_note(rows)})", fontsize=10)
+    dropped = len(everything) - len(rows)
+    note = f"; {dropped} stopped run{'s' if dropped != 1 else ''} left out" if dropped else ""
+    ax.set_title(f"Distance driven to close the map ({_seeds_note(everything)}{note})", fontsize=10)
     return _save(fig, path, dpi)
 
 
