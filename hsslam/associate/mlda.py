@@ -20,7 +20,7 @@ run, while going from 0.01 to 1e-4 only widens the gate from 3.4 to 4.6 sigma. S
 ``gamma_o = 1e-4`` (0.02 expected misses per run, and some margin for first-order covariances
 at 20 % odometry noise being too small); wrong candidates that then pass are reported as
 ambiguous, which a deferred decision (:mod:`hsslam.associate.hypotheses`) resolves. The scan
-layer mainly removes geometrically different nodes, and its model (a fitted offset, 10 %
+layer mainly removes geometrically different nodes, and its model (a fitted offset, 5 %
 trimming) is rougher than the odometry's, so ``gamma_s = 1e-3``.
 
 The function is pure: it reads the candidates and calls ``odometry`` (which may read the
