@@ -17,9 +17,12 @@ Thresholds. A true closure is rejected by the odometry layer with probability ``
 candidate is accepted when it falls inside the gate ``d2 < chi2.isf(gamma_o, 3)``. At the
 paper's scale (about 240 closures per run) ``gamma_o = 0.01`` would miss about 2.4 closures per
 run, while going from 0.01 to 1e-4 only widens the gate from 3.4 to 4.6 sigma. So the default is
-``gamma_o = 1e-4`` (0.02 expected misses per run, and some margin for first-order covariances
-at 20 % odometry noise being too small); wrong candidates that then pass are reported as
-ambiguous, which a deferred decision (:mod:`hsslam.associate.hypotheses`) resolves. The scan
+``gamma_o = 1e-4`` here (0.02 expected misses per run, and some margin for first-order
+covariances at 20 % odometry noise being too small); the SLAM uses ``SLAMConfig.gamma_o =
+1e-6`` (about 400 closures per default run). Wrong candidates that then pass are reported as
+ambiguous; :class:`hsslam.slam.HSSLAM` takes the likeliest when it is ``defer_ratio`` times
+likelier than the runner-up (a deferred decision, :mod:`hsslam.associate.hypotheses`, is
+designed but not wired in). The scan
 layer mainly removes geometrically different nodes, and its model (a fitted offset, 5 %
 trimming) is rougher than the odometry's, so ``gamma_s = 1e-3``.
 
