@@ -140,25 +140,9 @@ def mlda(
             odo.append((tested, by_node[hyp.node]))
         elif d2 > FAR_D2:
             far.append((tested, by_node[hyp.node]))
-    far_scan: list[bool] = []
-    if use_scan and far_scan_tests > 0:
-        far.sort(key=lambda hc: hc[0].d2)
-        for hyp, cand in far[:far_scan_tests]:
-            p_far = scan_probability(
-                obs.scan,
-                hyp.alignment.heading,
-                cand.signature.scan,
-                sigma_range,
-                sigma_offset=sigma_offset,
-                sigma_heading=sigma_heading,
-            )
-            far_scan.append(bool(p_far > gamma_s))
-    passing: list[Hypothesis] = []
-    for hyp, cand in odo:
-        if not use_scan:
-            passing.append(hyp)
-            continue
-        p_scan = scan_probability(
+
+    def scan_p(hyp: Hypothesis, cand: Candidate) -> float:
+        return scan_probability(
             obs.scan,
             hyp.alignment.heading,
             cand.signature.scan,
@@ -166,6 +150,17 @@ def mlda(
             sigma_offset=sigma_offset,
             sigma_heading=sigma_heading,
         )
+
+    far_scan: list[bool] = []
+    if use_scan and far_scan_tests > 0:
+        far.sort(key=lambda hc: hc[0].d2)
+        far_scan = [scan_p(hyp, cand) > gamma_s for hyp, cand in far[:far_scan_tests]]
+    passing: list[Hypothesis] = []
+    for hyp, cand in odo:
+        if not use_scan:
+            passing.append(hyp)
+            continue
+        p_scan = scan_p(hyp, cand)
         if p_scan > gamma_s:
             passing.append(
                 Hypothesis(
