@@ -20,11 +20,13 @@ labelled ``budget`` with the number of arrivals it got through, and its step tim
 measured so far (the early steps, on a small map: an underestimate of the full run's).
 
 The default variant is also stopped, after ``--fast-budget`` seconds (default 3600 s), and
-labelled the same way. Measured on a shared 2-core machine (load 6-9): the 240-node runs take
-12 s (default) and 23 s (naive) of CPU; at 1,000 nodes the default variant got through 4411
-of about 4700 arrivals in 600 s of wall time (122 s of CPU); the 4,000-node world takes about
-75 s to build. So the whole script runs for an hour or more; ``--nodes 240`` gives the default
-world only, ``--fast-budget`` and ``--budget`` cap each run.
+labelled the same way. Measured on the 2-core machine: the 240-node runs take 21 s (default)
+and 31 s of CPU before the naive one's 300 s budget (machine loaded by a sweep); at 1,000 nodes
+the default variant maps the world in 130 s of CPU (4741 arrivals, map correct), the naive one
+gets through 3552 arrivals in its 300 s; at 4,000 nodes (world built in 14 s) the default
+variant got through 6387 arrivals, all associations right, in a 600 s budget. So the whole
+script runs for an hour or more; ``--nodes 240`` gives the default world only,
+``--fast-budget`` and ``--budget`` cap each run.
 
 Run: ``python benchmarks/bench_slam.py [--nodes 240 1000 4000] [--budget 300]
 [--fast-budget 3600] [--no-naive]``.
