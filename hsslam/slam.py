@@ -308,8 +308,9 @@ class HSSLAM:
         return Arrival(t.step, True, outcome, node, counts), arrive
 
     def _log_new_place(self) -> float | None:
-        """``log(lambda * f)`` for MLDA's new-place test, or ``None`` while it is off."""
-        if not (self.config.new_place_test and self.config.scan_test and self.new_place.ready):
+        """``log(lambda * f)`` for MLDA's new-place test, or ``None`` while it cannot reject
+        anything (off, too few tests, or ``f`` still 0: the map's density is then not needed)."""
+        if not (self.config.new_place_test and self.config.scan_test and self.new_place.active):
             return None
         lengths = [e.length for e in self.belief.edges()]
         if not lengths:

@@ -47,9 +47,10 @@ def test_look_alike_rate_is_a_lower_bound(n):
     model = NewPlaceModel(min_tests=10)
     model.record([False] * n)
     assert model.look_alike == 0.0 and model.ready == (n >= 10)
-    assert model.log_threshold(1e-3) == -math.inf
+    assert model.log_threshold(1e-3) == -math.inf and not model.active
     every = NewPlaceModel()
     every.record([True] * n)
+    assert every.active == (n >= 10)
     # All n passed: the 90 % lower bound solves p^n = 0.1.
     assert every.look_alike == pytest.approx(0.1 ** (1 / n), rel=1e-9)
 

@@ -64,6 +64,12 @@ class NewPlaceModel:
         return self.tests >= self.min_tests
 
     @property
+    def active(self) -> bool:
+        """:attr:`ready` and some such test has passed (else ``f`` is 0 and the test can
+        reject nothing, so there is nothing to compute)."""
+        return self.ready and self.passes > 0
+
+    @property
     def look_alike(self) -> float:
         """``f``: the probability that another place passes the scan test, as the one-sided
         90 % Clopper-Pearson *lower* bound (0 while no such test has passed): the test may
