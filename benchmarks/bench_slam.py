@@ -106,9 +106,9 @@ def drive(grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: flo
             status = "diverged"
             break
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    done = len(slam.state.arrivals)
+    done = len(slam.arrivals)
     metrics = evaluate_run(
-        slam.state.arrivals,
+        slam.arrivals,
         truths[:done],
         start_node,
         slam.map_edges(),
@@ -124,7 +124,7 @@ def drive(grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: flo
         done,
         wall,
         cpu,
-        np.array(slam.state.step_times_s) * 1000.0,
+        np.array(slam.step_times_s) * 1000.0,
         metrics.success_rate,
         metrics.map_correct if status == "complete" else None,
     )

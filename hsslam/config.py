@@ -77,11 +77,22 @@ class SLAMConfig(BaseModel):
     closure_iterations
         Extra iSAM2 updates after a loop closure, so that the estimate converges before the next
         association reads it.
+    multi_hypothesis
+        Keep every interpretation of an arrival that passed MLDA (several matches, or a match
+        and a new place that looks the same) as a map hypothesis of its own, scored by its
+        likelihood and pruned as evidence comes in (:mod:`hsslam.slam.tracker`). Off: the
+        single rule (the new-place test, then ``defer_ratio``).
+    hypothesis_ratio
+        Hypotheses less likely than the best by more than this factor are dropped (and an
+        interpretation of one arrival is not kept when the best is this much likelier).
+    max_hypotheses
+        The most hypotheses alive at once; the least likely beyond it are dropped.
     defer_ambiguous
-        Keep a provisional node for an ambiguous arrival and decide when later evidence separates
-        the hypotheses (otherwise an ambiguous arrival becomes a new node and is counted).
+        Single rule: when several hypotheses pass MLDA, take the likeliest if it is
+        ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
+        new node, counted ``ambiguous``).
     defer_ratio
-        Likelihood ratio at which a deferred decision is taken.
+        Likelihood ratio at which the single rule takes the likeliest of several.
     relinearize_threshold, relinearize_skip
         iSAM2 relinearisation. The odometry gate reads marginals at iSAM2's linearisation
         point; with gtsam's defaults (0.1, every 10th update) that point lags the estimate
@@ -112,6 +123,9 @@ class SLAMConfig(BaseModel):
     calibration_noise_round_trips: int = Field(30, ge=2)
     closure_chi2: float | None = Field(None, gt=0.0)
     closure_iterations: int = Field(2, ge=0)
+    multi_hypothesis: bool = False
+    hypothesis_ratio: float = Field(1e4, gt=1.0)
+    max_hypotheses: int = Field(8, ge=1)
     defer_ambiguous: bool = True
     defer_ratio: float = Field(100.0, gt=1.0)
     relinearize_threshold: float = Field(0.01, ge=0.0)

@@ -34,7 +34,7 @@ from hsslam.odometry import OdometryModel
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
 from hsslam.robot.records import Traversal
-from hsslam.slam import HSSLAM, SLAMError
+from hsslam.slam import HSSLAM, SLAMError, SLAMReport
 from hsslam.world import OccupancyGrid, hse, load_map
 
 #: A run stops after this many traversals per GVG edge even if nodes are still open (a map
@@ -385,28 +385,29 @@ def _finish(
     began: float,
     extra: dict[str, Any],
 ) -> RunResult:
+    report = slam.report()
     # A traversal the SLAM could not take (a run stopped as diverged) has no arrival.
-    traversals = traversals[: len(slam.state.arrivals)]
+    traversals = traversals[: len(report.arrivals)]
     truths = [t.truth.to_node for t in traversals]
-    arrivals = slam.state.arrivals
     metrics = evaluate_run(
-        arrivals,
+        list(report.arrivals),
         truths,
         start_node,
-        slam.map_edges(),
-        slam.belief.n_open() == 0,
-        slam.estimates(),
+        list(report.map_edges),
+        report.open_nodes == 0,
+        report.estimates,
         gvg,
     )
-    summary = _summary(slam, metrics, gvg, traversals, config, time.perf_counter() - began, extra)
+    wall = time.perf_counter() - began
+    summary = _summary(report, metrics, gvg, traversals, config, wall, extra)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        _write_outputs(slam, metrics, summary, truths, traversals, grid, gvg, config, out)
+        _write_outputs(slam, report, summary, truths, traversals, grid, gvg, config, out)
     return RunResult(summary, slam, metrics, truths, out, grid, gvg, traversals)
 
 
 def _summary(
-    slam: HSSLAM,
+    report: SLAMReport,
     metrics: RunMetrics,
     gvg: GVG,
     traversals: list[Traversal],
@@ -414,13 +415,14 @@ def _summary(
     wall: float,
     extra: dict[str, Any],
 ) -> dict[str, Any]:
-    times = np.array(slam.state.step_times_s) * 1000.0
+    times = np.array(report.step_times_s) * 1000.0
     a = metrics.associations
     travel = float(sum(_true_length(t) for t in traversals))
+    hyp = report.hypotheses
     return {
         "gvg_nodes": len(gvg),
         "gvg_edges": len(gvg.edges),
-        "mapped_nodes": len(slam.belief),
+        "mapped_nodes": report.mapped_nodes,
         "arrivals": len(traversals),
         "associations": {
             "correct": a.correct,
@@ -433,28 +435,34 @@ def _summary(
         "first_error_association": metrics.first_error,
         "clean_fraction": metrics.clean_fraction,
         "travel_length_m": travel,
-        "odometric_travel_m": slam.state.travel_m,
-        "max_open_nodes": max(slam.state.open_after_new, default=slam.belief.n_open()),
-        "open_nodes_after_new": slam.state.open_after_new,
+        "odometric_travel_m": report.odometric_travel_m,
+        "max_open_nodes": report.max_open_nodes,
+        "open_nodes_after_new": list(report.open_after_new),
         "node_ate_m": metrics.node_ate_m,
         "wall_time_s": wall,
         "step_time_ms": {
             "median": float(np.median(times)) if len(times) else math.nan,
             "p95": float(np.percentile(times, 95)) if len(times) else math.nan,
         },
-        "rejected_closures": slam.state.rejected_closures,
+        "rejected_closures": report.rejected_closures,
         "new_place_test": {
-            "far_scan_tests": slam.new_place.tests,
-            "far_scan_passes": slam.new_place.passes,
-            "look_alike": slam.new_place.look_alike,
-            "rejections": slam.state.new_place_rejections,
+            "far_scan_tests": report.new_place.far_scan_tests,
+            "far_scan_passes": report.new_place.far_scan_passes,
+            "look_alike": report.new_place.look_alike,
+            "rejections": report.new_place.rejections,
         },
-        "calibrations": [vars(c) for c in slam.state.calibrations],
+        "hypotheses": {
+            "max_alive": hyp.max_alive,
+            "forks": hyp.forks,
+            "commits": hyp.commits,
+            "pruned": dict(hyp.pruned),
+        },
+        "calibrations": [vars(c) for c in report.calibrations],
         "odometry_model": {
-            "E_d": slam.odometry.systematic.E_d,
-            "E_b": slam.odometry.systematic.E_b,
-            "k_r": slam.odometry.k_r,
-            "k_l": slam.odometry.k_l,
+            "E_d": report.odometry.systematic.E_d,
+            "E_b": report.odometry.systematic.E_b,
+            "k_r": report.odometry.k_r,
+            "k_l": report.odometry.k_l,
         },
         "config": config.model_dump(mode="json"),
         **extra,
@@ -484,7 +492,7 @@ def _versions() -> dict[str, str]:
 
 def _write_outputs(
     slam: HSSLAM,
-    metrics: RunMetrics,
+    report: SLAMReport,
     summary: dict[str, Any],
     truths: list[int],
     traversals: list[Traversal],
@@ -495,7 +503,7 @@ def _write_outputs(
 ) -> None:
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     config.to_yaml(out / "config.yaml")
-    _write_associations(out / "associations.csv", slam.state.arrivals[: len(truths)], truths)
+    _write_associations(out / "associations.csv", list(report.arrivals[: len(truths)]), truths)
     slam.graph.write_g2o(out / "graph.g2o")
     from hsslam.backend.tum import write_tum
 

@@ -176,12 +176,8 @@ def test_the_slam_never_reads_ground_truth(small_run):
     slam.start(log.start)
     for t in log.traversals:
         slam.process(dataclasses.replace(t, truth=None))
-    assert [a.outcome for a in slam.state.arrivals] == [
-        a.outcome for a in small_run.slam.state.arrivals
-    ]
-    assert [a.map_node for a in slam.state.arrivals] == [
-        a.map_node for a in small_run.slam.state.arrivals
-    ]
+    assert [a.outcome for a in slam.arrivals] == [a.outcome for a in small_run.slam.arrivals]
+    assert [a.map_node for a in slam.arrivals] == [a.map_node for a in small_run.slam.arrivals]
 
 
 @pytest.mark.slow
@@ -260,9 +256,7 @@ def test_new_place_test_changes_nothing_where_scans_are_unique(small_run):
         progress=False,
     )
     assert off.summary["new_place_test"]["far_scan_tests"] == 0
-    assert [a.map_node for a in off.slam.state.arrivals] == [
-        a.map_node for a in small_run.slam.state.arrivals
-    ]
+    assert [a.map_node for a in off.slam.arrivals] == [a.map_node for a in small_run.slam.arrivals]
 
 
 @pytest.mark.slow

@@ -20,9 +20,10 @@ run, while going from 0.01 to 1e-4 only widens the gate from 3.4 to 4.6 sigma. S
 ``gamma_o = 1e-4`` here (0.02 expected misses per run, and some margin for first-order
 covariances at 20 % odometry noise being too small); the SLAM uses ``SLAMConfig.gamma_o =
 1e-6`` (about 400 closures per default run). Wrong candidates that then pass are reported as
-ambiguous; :class:`hsslam.slam.HSSLAM` takes the likeliest when it is ``defer_ratio`` times
-likelier than the runner-up (a deferred decision, :mod:`hsslam.associate.hypotheses`, is
-designed but not wired in). The scan
+ambiguous; the SLAM (:mod:`hsslam.slam`) keeps every interpretation that passed the scan
+layer (``Decision.scanned``) as a map hypothesis of its own, or, with multi-hypothesis
+association off, takes the likeliest when it is ``defer_ratio`` times likelier than the
+runner-up. The scan
 layer mainly removes geometrically different nodes, and its model (a fitted offset, 5 %
 trimming) is rougher than the odometry's, so ``gamma_s = 1e-3``.
 
@@ -130,12 +131,14 @@ def mlda(
         prefetch(sorted({h.node for h in det}))
     odo: list[tuple[Hypothesis, Candidate]] = []
     far: list[tuple[Hypothesis, Candidate]] = []
+    tested_all: list[Hypothesis] = []
     by_node = {c.node: c for c in cands}
     for hyp in det:
         result = odometry(hyp.node, hyp.alignment)
         d2, p = float(result[0]), float(result[1])
         loglik = float(result[2]) if len(result) > 2 else math.nan
         tested = Hypothesis(hyp.node, hyp.alignment, d2, p, math.nan, loglik)
+        tested_all.append(tested)
         if p > gamma_o:
             odo.append((tested, by_node[hyp.node]))
         elif d2 > FAR_D2:
@@ -168,6 +171,7 @@ def mlda(
                 )
             )
     after_scan = len(passing)
+    scanned = tuple(sorted(passing, key=lambda h: h.d2))
     if log_new_place is not None:
         # A NaN log-likelihood (a test that does not give one) keeps the hypothesis.
         passing = [h for h in passing if not h.log_likelihood <= log_new_place]
@@ -182,9 +186,15 @@ def mlda(
     }
     seen = tuple(far_scan)
     if not passing:
-        return Decision("new", None, (), counts, seen)
+        return Decision("new", None, (), counts, seen, scanned, tuple(tested_all))
     if len(passing) == 1:
         return Decision(
-            "match", (passing[0].node, passing[0].alignment), tuple(passing), counts, seen
+            "match",
+            (passing[0].node, passing[0].alignment),
+            tuple(passing),
+            counts,
+            seen,
+            scanned,
+            tuple(tested_all),
         )
-    return Decision("ambiguous", None, tuple(passing), counts, seen)
+    return Decision("ambiguous", None, tuple(passing), counts, seen, scanned, tuple(tested_all))

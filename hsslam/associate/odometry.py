@@ -12,8 +12,9 @@ which is what :func:`hsslam.associate.mlda` consumes.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
 
 import gtsam
 import numpy as np
@@ -24,9 +25,15 @@ from hsslam.backend import PoseGraph, mahalanobis_gate
 from hsslam.backend.gate import chi2_sf
 from hsslam.backend.records import GateResult
 
-#: ``odo(candidate_node, alignment) -> (d2, p_value)``, optionally with a third element, the
-#: log density of the innovation (see :func:`gaussian_log_likelihood`).
-OdometryTest = Callable[[int, Alignment], tuple[float, ...]]
+
+class OdometryTest(Protocol):
+    """What MLDA's odometry layer calls: ``test(node, alignment) -> (d2, p_value)`` or
+    ``(d2, p_value, log_likelihood)`` (the log density of the innovation, for the new-place
+    test and for scoring map hypotheses). A test may also offer ``prefetch(nodes)``, which
+    MLDA calls once with every node it is about to test (:class:`GraphOdometryTest` does:
+    one joint-marginal query for all of them); a plain function is a test too."""
+
+    def __call__(self, node: int, alignment: Alignment, /) -> tuple[float, ...]: ...
 
 
 def odometry_gate(
@@ -83,7 +90,8 @@ def odometry_probability(
 
 @dataclass(frozen=True, eq=False)
 class GraphOdometryTest:
-    """The odometry test of one traversal against every candidate, over a ``PoseGraph``.
+    """The odometry test of one traversal against every candidate, over a ``PoseGraph``: the
+    one implementation of the gate that the SLAM and the analysis share.
 
     Attributes
     ----------
@@ -98,7 +106,9 @@ class GraphOdometryTest:
     depart_heading_var, arrive_heading_var
         Variances (rad^2) of the departure heading and of an alignment's fitted heading.
 
-    Calling it with ``(candidate, alignment)`` returns ``(d2, p_value)``.
+    Calling it with ``(candidate, alignment)`` returns ``(d2, p_value, log_likelihood)``.
+    :meth:`prefetch` asks the graph once for the joint marginals of the departure node with
+    every candidate (same decisions as pair queries: they agree to ~1e-12 relative).
     """
 
     graph: PoseGraph
@@ -108,6 +118,7 @@ class GraphOdometryTest:
     covariance: np.ndarray
     depart_heading_var: float = 0.0
     arrive_heading_var: float = 0.0
+    _joints: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
     def measurement(self, alignment: Alignment) -> tuple[gtsam.Pose2, np.ndarray]:
         """``(z, R)`` of the candidate's frame in the departure node's frame."""
@@ -120,9 +131,20 @@ class GraphOdometryTest:
             self.arrive_heading_var,
         )
 
-    def __call__(self, candidate: int, alignment: Alignment) -> tuple[float, float]:
+    def prefetch(self, nodes: Sequence[int]) -> None:
+        """Fetch the joint marginals of the departure node with ``nodes`` in one query."""
+        self._joints.update(self.graph.joint_marginals(self.depart_node, nodes))
+
+    def gate(self, candidate: int, alignment: Alignment) -> GateResult:
+        """The full gate result (innovation and its covariance included)."""
         z, r = self.measurement(alignment)
-        return odometry_probability(self.graph, self.depart_node, candidate, z, r)
+        joint = self._joints.get(candidate)
+        return odometry_gate(self.graph, self.depart_node, candidate, z, r, joint=joint)
+
+    def __call__(self, candidate: int, alignment: Alignment) -> tuple[float, float, float]:
+        gate = self.gate(candidate, alignment)
+        loglik = gaussian_log_likelihood(gate.d2, gate.innovation_covariance)
+        return gate.d2, gate.p_value, loglik
 
 
 def gaussian_log_likelihood(d2: float, cov: np.ndarray) -> float:

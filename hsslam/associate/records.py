@@ -154,6 +154,12 @@ class Decision:
     far_scan
         Whether each scan test against a certainly different place passed (see
         :mod:`hsslam.associate.novelty`).
+    scanned
+        Every hypothesis that passed the scan layer, before the new-place test, best first:
+        the interpretations a multi-hypothesis SLAM keeps alive.
+    tested
+        Every hypothesis the odometry layer tested, in test order, with its ``d2`` and
+        p-value (for analysis: how the gate separates the true candidate).
     """
 
     kind: Literal["new", "match", "ambiguous"]
@@ -161,3 +167,5 @@ class Decision:
     passing: tuple[Hypothesis, ...] = ()
     counts: dict[str, int] = field(default_factory=dict)
     far_scan: tuple[bool, ...] = ()
+    scanned: tuple[Hypothesis, ...] = ()
+    tested: tuple[Hypothesis, ...] = ()

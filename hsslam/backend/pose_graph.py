@@ -195,6 +195,26 @@ class PoseGraph:
         """All active factors in the order they were added."""
         return tuple(self._records.values())
 
+    def fork(self) -> PoseGraph:
+        """An independent copy that shares nothing mutable with this graph.
+
+        iSAM2's copy constructor clones the Bayes tree and the linearisation point, so the
+        fork costs a copy of the tree (no re-elimination) and both graphs then evolve apart:
+        what a map hypothesis needs when one interpretation of the data becomes several.
+        Factor objects are immutable and shared; records, slots and the node set are copied.
+        """
+        other = PoseGraph.__new__(PoseGraph)
+        other._config = self._config
+        other._factorization = self._factorization
+        other._records = dict(self._records)
+        other._factors = dict(self._factors)
+        other._slots = dict(self._slots)
+        other._nodes = set(self._nodes)
+        other._next_handle = self._next_handle
+        other._isam = gtsam.ISAM2(self._isam)
+        other._joint_cache = dict(self._joint_cache)
+        return other
+
     # ------------------------------------------------------------------ building
 
     def add_first(self, node: int, pose: PoseLike, prior_cov: np.ndarray) -> int:

@@ -193,6 +193,21 @@ class MapBelief:
         self._open.discard(n)
         self._version += 1
 
+    def copy(self) -> MapBelief:
+        """An independent copy (the node records are copied, links are immutable)."""
+        other = MapBelief.__new__(MapBelief)
+        nodes = {}
+        for n, node in self._nodes.items():
+            twin = _Node.__new__(_Node)
+            twin.angles, twin.type = node.angles, node.type
+            twin.links, twin.n_unexplored = list(node.links), node.n_unexplored
+            nodes[n] = twin
+        other._nodes = nodes
+        other._open = set(self._open)
+        other._next_id = self._next_id
+        other._version = self._version
+        return other
+
     # --- queries --------------------------------------------------------------------------
     @property
     def version(self) -> int:

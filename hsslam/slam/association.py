@@ -1,0 +1,178 @@
+"""Association of an arrival through an unexplored edge, in one map hypothesis: MLDA's layers
+over the hypothesis' open nodes, then what to make of the hypotheses that passed.
+
+Two rules, by ``multi_hypothesis``:
+
+- **single** (the paper's, with a deferral): the new-place test removes matches that explain
+  the odometry worse than an unmapped look-alike place; one left is a match; several are
+  ranked by likelihood (odometry ``-d2/2`` and the scan's log p-value) and the best is taken
+  when it is ``defer_ratio`` times likelier than the runner-up; otherwise the arrival becomes a
+  new node and is counted ``ambiguous``.
+- **multi**: every hypothesis that passed the scan layer, and "a new place", are
+  interpretations, each scored by the log density of its odometry: ``log N(e; 0, S)`` for a
+  match, ``log(lambda * f)`` for a new place that looks like one of them (``lambda`` the
+  density of places, ``f`` the look-alike rate of scans; ``log lambda`` when nothing passed).
+  Interpretations less likely than the best by more than ``hypothesis_ratio`` are dropped;
+  the rest become map hypotheses (:mod:`hsslam.slam.tracker`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hsslam.associate import Alignment, Candidate, Decision, mlda
+from hsslam.associate.novelty import NewPlaceModel, place_density
+from hsslam.config import SLAMConfig
+from hsslam.robot.records import Traversal
+from hsslam.slam.frontend import ArrivalFrontend
+from hsslam.slam.hypothesis import MapHypothesis
+from hsslam.slam.records import Visit
+
+
+@dataclass(frozen=True)
+class Interpretation:
+    """One way to read an arrival: a match to ``node`` under ``alignment``, or a new place
+    (``node`` None), with the log-likelihood it adds to its hypothesis' score."""
+
+    node: int | None
+    alignment: Alignment | None
+    log_likelihood: float
+
+
+class Association:
+    """MLDA over a hypothesis' candidates, and the rule for what passes."""
+
+    def __init__(
+        self,
+        config: SLAMConfig,
+        frontend: ArrivalFrontend,
+        range_sigma: float,
+        new_place: NewPlaceModel,
+    ) -> None:
+        self.config = config
+        self.frontend = frontend
+        self.range_sigma = float(range_sigma)
+        self.angle_tol = config.resolved_angle_tolerance(frontend.angle_sigma)
+        self.new_place = new_place
+
+    def decide(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        visit: Visit,
+        depart_slot: int,
+        odo: np.ndarray,
+        cov: np.ndarray,
+    ) -> Decision:
+        """MLDA's decision for this arrival in hypothesis ``h`` (reads ``h``, changes
+        nothing)."""
+        cfg = self.config
+        test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
+        return mlda(
+            t.arrival,
+            self.candidates(h, visit.node, depart_slot),
+            test,
+            angle_tol=self.angle_tol,
+            sigma_range=self.range_sigma,
+            gamma_o=cfg.gamma_o,
+            gamma_s=cfg.gamma_s,
+            use_scan=cfg.scan_test,
+            log_new_place=self.log_new_place(h),
+            far_scan_tests=cfg.far_scan_tests if cfg.new_place_test else 0,
+        )
+
+    def candidates(self, h: MapHypothesis, here: int, depart_slot: int) -> list[Candidate]:
+        """Open nodes with an unexplored slot the robot may have entered through (RNNA's
+        point: only open nodes can be reached through an unexplored edge). The naive variant
+        (``candidates="all"``) offers every mapped node with no slot restriction."""
+        if self.config.candidates == "all":
+            return [Candidate(n, h.signatures[n], None) for n in h.belief.node_ids]
+        out = []
+        for node in h.belief.open_nodes():
+            entries = [
+                s for s in h.belief.unexplored_slots(node) if node != here or s != depart_slot
+            ]
+            if entries:
+                out.append(Candidate(node, h.signatures[node], tuple(entries)))
+        return out
+
+    def log_new_place(self, h: MapHypothesis) -> float | None:
+        """``log(lambda * f)`` for MLDA's new-place test, or ``None`` while it cannot reject
+        anything (off, too few tests, or ``f`` still 0: the map's density is then not needed)."""
+        cfg = self.config
+        if not (cfg.new_place_test and cfg.scan_test and self.new_place.active):
+            return None
+        density = self._density(h)
+        return None if density is None else self.new_place.log_threshold(density)
+
+    def _density(self, h: MapHypothesis) -> float | None:
+        lengths = [e.length for e in h.belief.edges()]
+        if not lengths:
+            return None
+        return place_density(h.graph.estimates()[:, :2], float(np.median(lengths)))
+
+    # --- single-hypothesis rule -------------------------------------------------------------
+    def single(self, decision: Decision) -> tuple[tuple[int, Alignment] | None, str]:
+        """The match to take (or None) and the outcome label, by the single rule."""
+        if decision.kind != "ambiguous":
+            return decision.match, decision.kind
+        match = self._resolve_ambiguity(decision)
+        return match, ("match" if match is not None else "ambiguous")
+
+    def _resolve_ambiguity(self, decision: Decision) -> tuple[int, Alignment] | None:
+        """The likeliest hypothesis when it beats the runner-up by ``defer_ratio``."""
+        passing = decision.passing
+        if not self.config.defer_ambiguous or len(passing) < 2:
+            return None
+        scores = sorted(
+            (
+                -0.5 * h.d2
+                + (math.log(h.p_scan) if h.p_scan == h.p_scan and h.p_scan > 0 else 0.0),
+                k,
+            )
+            for k, h in enumerate(passing)
+        )
+        (best, k_best), (second, _) = scores[-1], scores[-2]
+        if best - second >= math.log(self.config.defer_ratio):
+            h = passing[k_best]
+            return h.node, h.alignment
+        return None
+
+    # --- multi-hypothesis rule --------------------------------------------------------------
+    def interpretations(self, h: MapHypothesis, decision: Decision) -> list[Interpretation]:
+        """Every interpretation within ``hypothesis_ratio`` of the likeliest, best first
+        (matches in MLDA's order, then the new place)."""
+        matches = [
+            Interpretation(m.node, m.alignment, _finite(m.log_likelihood)) for m in decision.scanned
+        ]
+        new = self.log_place(h)
+        if matches:
+            f = self.new_place.look_alike if self.config.scan_test else 1.0
+            new = new + math.log(f) if f > 0.0 else -math.inf
+        out = [*matches, Interpretation(None, None, new)]
+        best = max(i.log_likelihood for i in out)
+        floor = best - math.log(self.config.hypothesis_ratio)
+        kept = [i for i in out if i.log_likelihood >= floor and i.log_likelihood > -math.inf]
+        return sorted(kept, key=lambda i: -i.log_likelihood)
+
+    def log_place(self, h: MapHypothesis) -> float:
+        """``log lambda``: the log density of an unmapped place's pose (per m^2 per radian),
+        from the hypothesis' own map (one place per square of the median edge while the map
+        is too small for a hull)."""
+        density = self._density(h)
+        if density is None:
+            lengths = [e.length for e in h.belief.edges()]
+            spacing = float(np.median(lengths)) if lengths else 1.0
+            density = 1.0 / (spacing * spacing * 2.0 * math.pi)
+        return math.log(density)
+
+
+def _finite(value: float) -> float:
+    """A NaN log-likelihood (a test that does not give one) counts as impossible."""
+    return value if value == value else -math.inf
+
+
+__all__ = ["Association", "Interpretation"]

@@ -1,0 +1,97 @@
+"""A map hypothesis: one interpretation of the data, as a value that forks cheaply.
+
+It holds everything that depends on how past arrivals were associated: the topological map
+(:class:`~hsslam.explore.MapBelief`), the node signatures, the pose graph and its factor
+ledger, where the robot is, the exploration strategy's state, the arrivals as this
+interpretation decided them, and its score. Everything that does not depend on it (the
+odometry model and its calibration, the look-alike rate of places, timings) lives in the
+facade and is shared.
+
+Fork cost. :meth:`MapHypothesis.fork` copies the belief's node records, the signature and
+ledger containers (their items are immutable and shared), the per-arrival lists, and the
+pose graph through iSAM2's copy constructor (a copy of the Bayes tree, no re-elimination):
+linear in the map size with small constants (``benchmarks/bench_slam.py`` prints it).
+
+Score. ``score`` is the log-likelihood of all data under this interpretation up to a constant
+shared by all live hypotheses (the prediction-error decomposition): each traversal adds the
+log density of its odometry innovation ``log N(e; 0, S)`` when it ends at a mapped node, or the
+log density of an unmapped place (:mod:`hsslam.associate.novelty`) when it creates a node.
+Only differences between live hypotheses mean anything, so a lone hypothesis is reset to 0.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+from hsslam.associate import Decision, NodeSignature
+from hsslam.backend import PoseGraph, PoseGraphConfig
+from hsslam.eval.metrics import Arrival
+from hsslam.explore import MapBelief
+from hsslam.explore.strategies import Strategy
+from hsslam.slam.records import FactorEntry, Visit
+
+
+@dataclass
+class HypothesisCounts:
+    """What one interpretation did: closures undone by the chi-square test, and hypotheses
+    that passed every layer and that the new-place test removed."""
+
+    rejected_closures: int = 0
+    new_place_rejections: int = 0
+
+
+@dataclass
+class MapHypothesis:
+    """One interpretation of the data (see the module docstring)."""
+
+    graph: PoseGraph
+    strategy: Strategy
+    belief: MapBelief = field(default_factory=MapBelief)
+    signatures: dict[int, NodeSignature] = field(default_factory=dict)
+    factors: list[FactorEntry] = field(default_factory=list)
+    visit: Visit | None = None
+    arrived_via: int | None = None
+    arrivals: list[Arrival] = field(default_factory=list)
+    visits: list[tuple[int, float]] = field(default_factory=list)
+    open_after_new: list[int] = field(default_factory=list)
+    counts: HypothesisCounts = field(default_factory=HypothesisCounts)
+    score: float = 0.0
+    #: Why the latest step made this interpretation doubtful ("chi2" or "planarity"); a
+    #: flagged hypothesis is dropped whenever an unflagged one is alive.
+    flag: str | None = None
+    last_decision: Decision | None = None
+
+    @classmethod
+    def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
+        """A hypothesis with nothing mapped yet."""
+        return cls(PoseGraph(graph_config), strategy)
+
+    def fork(self) -> MapHypothesis:
+        """An independent copy (see the module docstring for what it costs)."""
+        return MapHypothesis(
+            graph=self.graph.fork(),
+            strategy=copy.deepcopy(self.strategy),
+            belief=self.belief.copy(),
+            signatures=dict(self.signatures),
+            factors=list(self.factors),
+            visit=self.visit,
+            arrived_via=self.arrived_via,
+            arrivals=list(self.arrivals),
+            visits=list(self.visits),
+            open_after_new=list(self.open_after_new),
+            counts=copy.copy(self.counts),
+            score=self.score,
+            flag=self.flag,
+            last_decision=self.last_decision,
+        )
+
+    def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:
+        """Record an arrival and put the robot at ``visit``."""
+        self.arrivals.append(arrival)
+        self.visit = visit
+        self.arrived_via = visit.slot_of[arrival_index]
+        self.visits.append((visit.node, visit.heading))
+
+
+__all__ = ["HypothesisCounts", "MapHypothesis"]

@@ -1,0 +1,235 @@
+"""One traversal in one map hypothesis: a known edge, or an arrival to associate.
+
+Through a **known** edge the arrival node is known: the observation is aligned with it (the
+entry slot fixes the cyclic shift) and an odometry factor is added. While several hypotheses
+are alive the move is also evidence: its odometry innovation's log density joins the score,
+an innovation outside the gate flags the hypothesis (``chi2``), and an arrival that cannot be
+the predicted node (another degree or type) contradicts it (``topology``: it is dropped).
+
+Through an **unexplored** edge MLDA tests the open nodes (:mod:`hsslam.slam.association`).
+With the single rule one outcome is applied: a match is a loop closure (undone when the
+chi-square rejects it, and the arrival becomes a new node), anything else a new node. With the
+multi rule each interpretation kept is applied to a fork of the hypothesis; a closure the
+chi-square rejects drops its fork, and one that makes the map non-planar flags it.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import replace
+
+import numpy as np
+
+from hsslam.associate import Alignment, Decision
+from hsslam.associate.odometry import gaussian_log_likelihood
+from hsslam.config import SLAMConfig
+from hsslam.eval.metrics import Arrival
+from hsslam.robot.records import Traversal
+from hsslam.slam.association import Association, Interpretation
+from hsslam.slam.frontend import ArrivalFrontend
+from hsslam.slam.hypothesis import MapHypothesis
+from hsslam.slam.mapping import MapBackEnd
+from hsslam.slam.planarity import genus
+from hsslam.slam.records import SLAMError, Visit
+
+
+class HypothesisStepper:
+    """Advances one hypothesis by one traversal; counts forks and drops in ``pruned``."""
+
+    def __init__(
+        self,
+        config: SLAMConfig,
+        frontend: ArrivalFrontend,
+        association: Association,
+        backend: MapBackEnd,
+    ) -> None:
+        self.config = config
+        self.frontend = frontend
+        self.association = association
+        self.backend = backend
+        self.pruned: Counter[str] = Counter()
+        self.forks = 0
+
+    def advance(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        *,
+        several: bool,
+        record: bool,
+    ) -> list[MapHypothesis]:
+        """The hypotheses ``h`` becomes: itself, several forks, or none (contradicted).
+        ``several``: other hypotheses are alive; ``record``: this is the best one, whose
+        scan tests against certainly different places teach the look-alike rate."""
+        visit = h.visit
+        depart_slot = visit.slot_of[t.slot]
+        known = h.belief.neighbour(visit.node, depart_slot)
+        if known is not None:
+            return self._known(h, t, visit, known, odo, cov, several)
+        decision = self.association.decide(h, t, visit, depart_slot, odo, cov)
+        if record:
+            self.association.new_place.record(decision.far_scan)
+        h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
+        h.last_decision = decision
+        if self.config.multi_hypothesis:
+            return self._branch(h, t, visit, depart_slot, odo, cov, decision)
+        match, outcome = self.association.single(decision)
+        self._settle(h, t, visit, depart_slot, odo, cov, decision, match, outcome)
+        return [h]
+
+    def _known(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        visit: Visit,
+        known: tuple[int, int],
+        odo: np.ndarray,
+        cov: np.ndarray,
+        several: bool,
+    ) -> list[MapHypothesis]:
+        node, entry = known
+        alignment = self.frontend.known_alignment(t.arrival, h.signatures[node], entry)
+        if alignment is None:
+            if several:
+                self.pruned["topology"] += 1
+                return []
+            raise SLAMError(
+                f"traversal {t.step}: arrival at known node {node} (degree "
+                f"{h.signatures[node].degree}) shows degree {t.arrival.degree}"
+            )
+        arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
+        if several:
+            test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
+            gate = test.gate(node, alignment)
+            h.score += gaussian_log_likelihood(gate.d2, gate.innovation_covariance)
+            if gate.p_value <= self.config.gamma_o:
+                h.flag = "chi2"
+        self.backend.add_factor(h, t, visit, arrive, odo, cov, new_node=False)
+        h.arrive(Arrival(t.step, False, "known", node), arrive, t.arrival.arrival_index)
+        return [h]
+
+    def _settle(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        visit: Visit,
+        depart_slot: int,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        decision: Decision,
+        match: tuple[int, Alignment] | None,
+        outcome: str,
+    ) -> bool:
+        """Apply one outcome to ``h`` (a rejected closure becomes a new node); ``True`` when
+        the arrival was matched."""
+        index = t.arrival.arrival_index
+        if match is not None and h.belief.is_explored(match[0], match[1].entry_slot(index)):
+            # Only the naive variant (candidates="all") can propose this: a node entered
+            # through an edge it already knows cannot be reached through an unexplored one.
+            match, outcome = None, "new"
+        arrival = Arrival(t.step, True, outcome, -1, dict(decision.counts))
+        if match is not None and self._close(h, t, visit, depart_slot, odo, cov, match, arrival):
+            return True
+        if match is not None:
+            outcome = "new"
+        node = self.backend.create_node(h, t.arrival)
+        arrive = self.frontend.start_visit(node, t.arrival.degree)
+        self.backend.add_factor(h, t, visit, arrive, odo, cov, new_node=True)
+        h.belief.link(visit.node, depart_slot, node, index, _length(t))
+        h.open_after_new.append(h.belief.n_open())
+        h.arrive(Arrival(t.step, True, outcome, node, dict(decision.counts)), arrive, index)
+        return False
+
+    def _close(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        visit: Visit,
+        depart_slot: int,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        match: tuple[int, Alignment],
+        arrival: Arrival,
+        *,
+        undo: bool = True,
+    ) -> bool:
+        """A loop closure in ``h``: factor, optimisation, chi-square, link and ``arrival``
+        (put at the matched node); ``False`` when the chi-square rejected it."""
+        node, alignment = match
+        arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
+        if not self.backend.close(h, t, visit, arrive, odo, cov, undo=undo):
+            return False
+        index = t.arrival.arrival_index
+        h.belief.link(visit.node, depart_slot, node, alignment.entry_slot(index), _length(t))
+        h.arrive(replace(arrival, map_node=node), arrive, index)
+        return True
+
+    def _branch(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        visit: Visit,
+        depart_slot: int,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        decision: Decision,
+    ) -> list[MapHypothesis]:
+        index = t.arrival.arrival_index
+        kept = [
+            i
+            for i in self.association.interpretations(h, decision)
+            if i.node is None or not h.belief.is_explored(i.node, i.alignment.entry_slot(index))
+        ]
+        if len(kept) <= 1:
+            match = (kept[0].node, kept[0].alignment) if kept and kept[0].node is not None else None
+            matched = self._settle(
+                h, t, visit, depart_slot, odo, cov, decision, match, "match" if match else "new"
+            )
+            h.score += kept[0].log_likelihood if matched else self.association.log_place(h)
+            return [h]
+        children = [
+            c
+            for i in kept
+            if (c := self._child(h, t, visit, depart_slot, odo, cov, decision, i)) is not None
+        ]
+        if not children:
+            self._settle(h, t, visit, depart_slot, odo, cov, decision, None, "new")
+            return [h]
+        self.forks += len(children) - 1
+        return children
+
+    def _child(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        visit: Visit,
+        depart_slot: int,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        decision: Decision,
+        interpretation: Interpretation,
+    ) -> MapHypothesis | None:
+        """A fork of ``h`` under one interpretation, or None when the chi-square rejects it."""
+        child = h.fork()
+        child.score += interpretation.log_likelihood
+        if interpretation.node is None:
+            self._settle(child, t, visit, depart_slot, odo, cov, decision, None, "new")
+            return child
+        match = (interpretation.node, interpretation.alignment)
+        arrival = Arrival(t.step, True, "match", -1, dict(decision.counts))
+        if not self._close(child, t, visit, depart_slot, odo, cov, match, arrival, undo=False):
+            self.pruned["chi2"] += 1
+            return None
+        if genus(child.belief) > 0:
+            child.flag = "planarity"
+        return child
+
+
+def _length(t: Traversal) -> float:
+    """The traversal's odometric length (metres)."""
+    return float(np.abs(t.encoders.sum(axis=1)).sum() / 2.0)
+
+
+__all__ = ["HypothesisStepper"]

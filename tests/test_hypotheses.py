@@ -1,0 +1,101 @@
+"""Map hypotheses as values: forks are independent, planarity (genus) of maps, and the
+multi-hypothesis tracker's pruning rules."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hsslam.backend import PoseGraph
+from hsslam.explore import MapBelief
+from hsslam.slam import genus
+
+
+def bouquet(pairs: list[tuple[int, int]], degree: int) -> MapBelief:
+    """One node whose slots are joined in ``pairs`` (self-loops)."""
+    b = MapBelief()
+    n = b.add_node([-math.pi + 2 * math.pi * k / degree for k in range(degree)], "meet")
+    for s, t in pairs:
+        b.link(n, s, n, t, 1.0)
+    return b
+
+
+def test_nested_self_loops_are_planar_and_interleaved_ones_are_a_torus():
+    assert genus(bouquet([(0, 1), (2, 3)], 4)) == 0
+    assert genus(bouquet([(0, 3), (1, 2)], 4)) == 0
+    assert genus(bouquet([(0, 2), (1, 3)], 4)) == 1
+    # Three interleaved loops on six slots: genus 1 (V=1, E=3, F=2).
+    assert genus(bouquet([(0, 3), (1, 4), (2, 5)], 6)) == 1
+
+
+def lattice_belief(nx_: int, ny: int, swap: tuple[int, int] | None = None) -> MapBelief:
+    """A street lattice with the slots of each node in geometric counter-clockwise order
+    (E, N, W, S as present); ``swap`` exchanges which neighbours two slots of one node lead
+    to, as a wrong alignment would."""
+    b = MapBelief()
+    ids = {}
+    dirs = {(1, 0): 0.0, (0, 1): math.pi / 2, (-1, 0): -math.pi, (0, -1): -math.pi / 2}
+    slots = {}
+    for x in range(nx_):
+        for y in range(ny):
+            nbrs = [d for d in dirs if 0 <= x + d[0] < nx_ and 0 <= y + d[1] < ny]
+            nbrs.sort(key=lambda d: dirs[d])
+            ids[x, y] = b.add_node([dirs[d] for d in nbrs], "meet")
+            slots[x, y] = {d: k for k, d in enumerate(nbrs)}
+    if swap is not None:
+        node = (1, 1)
+        ds = sorted(slots[node], key=lambda d: slots[node][d])
+        a, c = ds[swap[0]], ds[swap[1]]
+        slots[node][a], slots[node][c] = slots[node][c], slots[node][a]
+    for (x, y), table in slots.items():
+        for d, s in table.items():
+            other = (x + d[0], y + d[1])
+            back = (-d[0], -d[1])
+            if (x, y) < other:
+                b.link(ids[x, y], s, ids[other], slots[other][back], 1.0)
+    return b
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(2, 6), st.integers(2, 6))
+def test_a_lattice_in_its_geometric_edge_order_has_genus_zero(nx_, ny):
+    assert genus(lattice_belief(nx_, ny)) == 0
+
+
+def test_a_wrong_slot_order_at_one_crossing_breaks_planarity():
+    # Swapping two opposite edges of a + crossing (E <-> W) keeps the cyclic order's
+    # reflection, which is not a rotation: the embedding is no longer planar.
+    assert genus(lattice_belief(3, 3)) == 0
+    assert genus(lattice_belief(3, 3, swap=(0, 1))) >= 1
+
+
+def test_a_forked_pose_graph_is_independent():
+    g = PoseGraph()
+    g.add_first(0, (0.0, 0.0, 0.0), np.eye(3) * 1e-6)
+    cov = np.diag([0.1, 0.1, 0.01])
+    for k in range(1, 20):
+        g.add_node(k, k - 1, (1.0, 0.0, 0.1), cov)
+    f = g.fork()
+    assert np.allclose(f.estimates(), g.estimates(), atol=1e-12)
+    f.add_between(0, 19, (0.0, 0.0, 0.0), cov)
+    f.update(3)
+    # The fork closed a loop: its last node moved and shrank; the original did not.
+    assert np.hypot(*f.estimates()[19, :2]) < 5.0
+    assert np.hypot(*g.estimates()[19, :2]) > 10.0
+    assert f.marginal(19)[0, 0] < 0.5 * g.marginal(19)[0, 0]
+    assert g.num_factors == 20 and f.num_factors == 21
+
+
+def test_a_copied_belief_is_independent():
+    b = lattice_belief(2, 2)
+    c = b.copy()
+    extra = c.add_node([0.0], "boundary")
+    assert extra not in b and len(c) == len(b) + 1
+    e = b.edges()[0]
+    c.unlink(e.a, e.slot_a)
+    assert b.neighbour(e.a, e.slot_a) == (e.b, e.slot_b)
+    assert c.neighbour(e.a, e.slot_a) is None
+    assert b.n_open() == 0 and c.n_open() == 3
