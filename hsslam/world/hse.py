@@ -56,8 +56,19 @@ ALLEY_BLOCK_STREETS = 4.0  # blocks narrower than this many street widths get no
 ALLEY_DEPTH = (0.3, 0.5)  # alley depth as a fraction of the block
 ALLEY_JITTER = 0.1  # alley offset from the wall's middle, fraction of the block
 
+BLOCKS = ("varied", "identical")
+LAYOUTS = ("grid", "sparse")
+CHORD_FRACTION = 0.02  # sparse layout: loops per lattice vertex (about 1 per 28 GVG nodes)
+
 # ----------------------------------------------------------------------------------------
 # validation
+
+
+def _choice(name: str, value: object, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        options = " or ".join(repr(a) for a in allowed)
+        raise WorldError(f"hse: option '{name}' must be {options}, got {value!r}")
+    return str(value)
 
 
 def _number(name: str, value: object) -> float:
@@ -152,7 +163,12 @@ class HSELayout:
         ``(kx, ky - 1)``: whether vertical street ``i`` is open between ``ys[j]`` and
         ``ys[j + 1]``.
     alleys
-        The dead ends.
+        The dead ends (alleys; the ``sparse`` layout's other dead ends are its degree-1
+        intersections).
+    blocks
+        ``"varied"`` or ``"identical"`` (see the module docstring).
+    layout
+        ``"grid"`` or ``"sparse"`` (see the module docstring).
     """
 
     size_m: float
@@ -167,6 +183,8 @@ class HSELayout:
     h_present: np.ndarray
     v_present: np.ndarray
     alleys: tuple[Alley, ...]
+    blocks: str = "varied"
+    layout: str = "grid"
 
     @property
     def lattice(self) -> tuple[int, int]:
@@ -227,8 +245,12 @@ class HSELayout:
 
     @property
     def boundary_xy(self) -> np.ndarray:
-        """``(B, 2)`` expected boundary-node positions: the centres of the alleys' end discs."""
-        return self._alley_points(end=True)
+        """``(B, 2)`` expected boundary-node positions: the dead-end intersections of degree 1
+        (row-major, lowest y first; the ``sparse`` layout's leaves) and then the centres of
+        the alleys' end discs."""
+        j, i = np.nonzero(self.degree == 1)
+        ends = np.stack([self.xs[i], self.ys[j]], axis=1).astype(float)
+        return np.concatenate([ends, self._alley_points(end=True)])
 
     @property
     def expected_meet_nodes(self) -> int:
@@ -237,8 +259,9 @@ class HSELayout:
 
     @property
     def expected_boundary_nodes(self) -> int:
-        """Expected number of GVG boundary nodes (degree 1): one per alley."""
-        return len(self.alleys)
+        """Expected number of GVG boundary nodes (degree 1): one per dead-end intersection
+        and one per alley."""
+        return int((self.degree == 1).sum()) + len(self.alleys)
 
     @property
     def expected_edges(self) -> int:
@@ -360,9 +383,15 @@ def _place_alleys(
     street_width: float,
     res: float,
     count: int,
+    identical: bool = False,
 ) -> tuple[Alley, ...]:
     """One alley in each of ``count`` random blocks, from a random open wall, at most one
-    per segment (two alleys facing each other across a street would make one + junction)."""
+    per segment (two alleys facing each other across a street would make one + junction).
+
+    ``identical``: every alley at the middle of its wall and ``mean(ALLEY_DEPTH)`` of the
+    block deep, placed in whole cells from its street's and segment's centre lines (so all
+    are copies); the random draws are the same, so the same seed picks the same blocks and
+    walls as the varied world."""
     hw = street_width / 2
     px, py = (xs[-1] - xs[0]) / (len(xs) - 1), (ys[-1] - ys[0]) / (len(ys) - 1)
     block_x, block_y = px - street_width, py - street_width
@@ -391,12 +420,110 @@ def _place_alleys(
                 continue
             if depth_block < ALLEY_BLOCK_STREETS * street_width:
                 continue
-            along = _snap(0.5 * (along_c[seg] + along_c[seg + 1]) + jitter * along_block, res)
-            end = _snap(cross_c[street] + sign * (hw + depth_frac * depth_block), res)
+            if identical:
+                offset = round(0.5 * (along_c[seg + 1] - along_c[seg]) / res) * res
+                reach = round((hw + sum(ALLEY_DEPTH) / 2 * depth_block) / res) * res
+                along = along_c[seg] + offset
+                end = cross_c[street] + sign * reach
+            else:
+                along = _snap(0.5 * (along_c[seg] + along_c[seg + 1]) + jitter * along_block, res)
+                end = _snap(cross_c[street] + sign * (hw + depth_frac * depth_block), res)
             alleys.append(Alley(vertical, street, seg, float(along), float(end)))
             used.add((vertical, street, seg))
             break
     return tuple(alleys)
+
+
+def _street_lines(
+    start: float, span: float, k: int, resolution: float, identical: bool
+) -> np.ndarray:
+    """Centre lines of ``k`` streets from ``start`` over ``span`` metres, on cell centres.
+    Varied: each snapped from the even spacing (spacings differ by up to a cell).
+    Identical: one pitch of whole cells (``floor`` of the even one, so the lattice never
+    grows), the lattice centred in the span, so every segment covers the same cells
+    relative to its first street."""
+    if not identical:
+        return _snap(start + np.linspace(0.0, span, k), resolution)
+    pitch = math.floor(span / (k - 1) / resolution + 1e-9) * resolution if k > 1 else 0.0
+    first = _snap(start + 0.5 * (span - (k - 1) * pitch), resolution)
+    return first + pitch * np.arange(k)
+
+
+def _uniform_spanning_tree(
+    rng: np.random.Generator, kx: int, ky: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """A uniform random spanning tree of the ``kx`` x ``ky`` lattice (Wilson's algorithm:
+    loop-erased random walks from each vertex, in a random order, to the tree so far), as
+    ``(h_present, v_present)``."""
+    n = kx * ky
+    in_tree = np.zeros(n, dtype=bool)
+    nxt = np.full(n, -1, dtype=np.int64)
+    order = rng.permutation(n)
+    in_tree[order[0]] = True
+    steps = iter(())
+    for start in order[1:]:
+        u = int(start)
+        while not in_tree[u]:
+            j, i = divmod(u, kx)
+            nbrs = [w for w, ok in ((u - 1, i > 0), (u + 1, i < kx - 1),
+                                    (u - kx, j > 0), (u + kx, j < ky - 1)) if ok]  # fmt: skip
+            r = next(steps, None)
+            if r is None:  # draw the walk's choices in batches (one generator call each)
+                steps = iter(rng.random(4096).tolist())
+                r = next(steps)
+            nxt[u] = nbrs[int(r * len(nbrs))]
+            u = int(nxt[u])
+        u = int(start)
+        while not in_tree[u]:  # the walk's last exits trace its loop erasure
+            in_tree[u] = True
+            u = int(nxt[u])
+    h = np.zeros((ky, kx - 1), dtype=bool)
+    v = np.zeros((kx, ky - 1), dtype=bool)
+    for u in order[1:]:
+        a, b = sorted((int(u), int(nxt[u])))
+        (ja, ia) = divmod(a, kx)
+        if b == a + 1:
+            h[ja, ia] = True
+        else:
+            v[ia, ja] = True
+    return h, v
+
+
+def _sparse_streets(
+    rng: np.random.Generator, kx: int, ky: int, chord_fraction: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The sparse layout's streets: a uniform spanning tree plus
+    ``round(chord_fraction * (kx * ky - 1))`` random other lattice segments (the loops)."""
+    h, v = _uniform_spanning_tree(rng, kx, ky)
+    free = [(False, j, i) for j, i in zip(*np.nonzero(~h), strict=True)]
+    free += [(True, i, j) for i, j in zip(*np.nonzero(~v), strict=True)]
+    chords = min(round(chord_fraction * (kx * ky - 1)), len(free))
+    for idx in rng.permutation(len(free))[:chords]:
+        vertical, a, b = free[idx]
+        (v if vertical else h)[a, b] = True
+    return h, v
+
+
+def _sparse_nodes(h: np.ndarray, v: np.ndarray) -> int:
+    deg = _degree(h, v)
+    return int(((deg >= 3) | (deg == 1)).sum())
+
+
+def _choose_sparse_lattice(nodes: int, seed: int, chord_fraction: float) -> int:
+    """The square lattice side ``k`` whose sparse streets, drawn from ``seed`` exactly as
+    :func:`hse_layout` will, have the closest GVG node count (meet + dead ends) to
+    ``nodes``; ties go to the smaller lattice. A uniform spanning tree of a lattice has
+    about 55 % of its vertices of degree other than 2 (29 % leaves, 22 % of degree 3, 4 % of
+    degree 4), so only a few ``k`` around ``sqrt(nodes / 0.55)`` are tried."""
+    guess = math.sqrt(nodes / 0.55)
+    best: tuple[int, int] | None = None
+    for k in range(max(2, math.floor(0.8 * guess)), math.ceil(1.2 * guess) + 2):
+        rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
+        key = (abs(_sparse_nodes(*_sparse_streets(rng, k, k, chord_fraction)) - nodes), k)
+        if best is None or key < best:
+            best = key
+    assert best is not None
+    return best[1]
 
 
 def hse_layout(
@@ -412,6 +539,9 @@ def hse_layout(
     merge_fraction: float = 0.05,
     merge2x2_fraction: float = 0.03,
     dead_end_fraction: float = 0.08,
+    blocks: str = "varied",
+    layout: str = "grid",
+    chord_fraction: float = CHORD_FRACTION,
 ) -> HSELayout:
     """Draw the plan of a hyper-symmetric world without rasterising it.
 
@@ -444,6 +574,15 @@ def hse_layout(
         merges), ``[0, 0.25]``.
     dead_end_fraction
         Fraction of the blocks that get a dead-end alley, ``[0, 1]``.
+    blocks
+        ``"varied"`` (default: every wall its own roughness) or ``"identical"`` (every
+        block a copy of one rough block; see the module docstring).
+    layout
+        ``"grid"`` (default: the street lattice with merges and alleys) or ``"sparse"`` (a
+        spanning tree of the lattice plus a few chords; ``merge_fraction``,
+        ``merge2x2_fraction`` and ``dead_end_fraction`` are not used).
+    chord_fraction
+        ``sparse`` only: chords (loops) per lattice vertex, ``[0, 1]`` (default 0.02).
 
     Returns
     -------
@@ -469,6 +608,9 @@ def hse_layout(
     merge_fraction = _fraction("merge_fraction", merge_fraction, 0.5)
     merge2x2_fraction = _fraction("merge2x2_fraction", merge2x2_fraction, 0.25)
     dead_end_fraction = _fraction("dead_end_fraction", dead_end_fraction, 1.0)
+    blocks = _choice("blocks", blocks, BLOCKS)
+    layout = _choice("layout", layout, LAYOUTS)
+    chord_fraction = _fraction("chord_fraction", chord_fraction, 1.0)
     if street_width / resolution < MIN_STREET_CELLS:
         raise WorldError(
             f"hse: option 'resolution'={resolution} gives streets {street_width / resolution:.3g}"
@@ -482,7 +624,10 @@ def hse_layout(
         )
     wall = _wall(roughness, resolution)
     span = size_m - 2 * wall - street_width  # first to last street centre line
-    if pitch_m is None:
+    sparse, identical = layout == "sparse", blocks == "identical"
+    if pitch_m is None and sparse:
+        kx = ky = _choose_sparse_lattice(nodes, seed, chord_fraction)
+    elif pitch_m is None:
         kx, ky = _choose_lattice(nodes, merge2x2_fraction, dead_end_fraction)
     else:
         pitch_m = _positive("pitch_m", pitch_m)
@@ -494,10 +639,37 @@ def hse_layout(
             f" (nodes={nodes}): blocks need a pitch of at least {min_pitch:g} m"
         )
     hw = street_width / 2
-    xs = _snap(wall + hw + np.linspace(0.0, span, kx), resolution)
-    ys = _snap(wall + hw + np.linspace(0.0, span, ky), resolution)
+    xs = _street_lines(wall + hw, span, kx, resolution, identical)
+    ys = _street_lines(wall + hw, span, ky, resolution, identical)
 
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
+    if sparse:
+        h, v = _sparse_streets(rng, kx, ky, chord_fraction)
+        alleys: tuple[Alley, ...] = ()
+    else:
+        h, v, alleys = _grid_streets(
+            rng, xs, ys, street_width, resolution, identical,
+            merge_fraction, merge2x2_fraction, dead_end_fraction,
+        )  # fmt: skip
+    for arr in (xs, ys, h, v):
+        arr.setflags(write=False)
+    return HSELayout(size_m, resolution, seed, street_width, roughness, roughness_scale,
+                     wall, xs, ys, h, v, alleys, blocks, layout)  # fmt: skip
+
+
+def _grid_streets(
+    rng: np.random.Generator,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    street_width: float,
+    resolution: float,
+    identical: bool,
+    merge_fraction: float,
+    merge2x2_fraction: float,
+    dead_end_fraction: float,
+) -> tuple[np.ndarray, np.ndarray, tuple[Alley, ...]]:
+    """The grid layout's streets: the full lattice less the merges, and its alleys."""
+    kx, ky = len(xs), len(ys)
     h = np.ones((ky, kx - 1), dtype=bool)
     v = np.ones((kx, ky - 1), dtype=bool)
     deg = _degree(h, v)
@@ -506,11 +678,8 @@ def hse_layout(
     interior_segments = (ky - 2) * (kx - 1) + (kx - 2) * (ky - 1)
     _remove_segments(rng, deg, h, v, round(merge_fraction * interior_segments))
     n_alleys = round(dead_end_fraction * (kx - 1) * (ky - 1))
-    alleys = _place_alleys(rng, xs, ys, h, v, street_width, resolution, n_alleys)
-    for arr in (xs, ys, h, v):
-        arr.setflags(write=False)
-    return HSELayout(size_m, resolution, seed, street_width, roughness, roughness_scale,
-                     wall, xs, ys, h, v, alleys)  # fmt: skip
+    alleys = _place_alleys(rng, xs, ys, h, v, street_width, resolution, n_alleys, identical)
+    return h, v, alleys
 
 
 # ----------------------------------------------------------------------------------------
@@ -526,6 +695,18 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, ...], coords: np.n
     frac = pos - i0
     knots = rng.random((*shape, int(i0.max()) + 2))
     return knots[..., i0] * (1.0 - frac) + knots[..., i0 + 1] * frac
+
+
+def _periodic_noise(
+    rng: np.random.Generator, coords: np.ndarray, lines: np.ndarray, scale: float
+) -> np.ndarray:
+    """Identical blocks: :func:`_smooth_noise` of the position relative to the segment, in
+    whole cells: ``(2, len(coords))``, the same knots for every segment of a run of streets
+    (``lines`` evenly spaced by a whole number of cells)."""
+    res = float(coords[1] - coords[0])
+    pitch = round(float(lines[1] - lines[0]) / res) if len(lines) > 1 else len(coords)
+    rel = ((np.arange(len(coords)) - int(lines[0] // res)) % pitch) * res
+    return _smooth_noise(rng, (2,), rel, scale)
 
 
 def _fade(distance: np.ndarray, start: float, length: float) -> np.ndarray:
@@ -561,7 +742,12 @@ def _render_streets(
     for alley in alleys:
         mouth = _fade(np.abs(coords - alley.along), hw + a, layout.roughness_scale)
         np.minimum(fade[alley.street], mouth, out=fade[alley.street])
-    noise = _smooth_noise(rng, (len(cross_c), 2), coords, layout.roughness_scale)
+    if layout.blocks == "identical":
+        noise = np.broadcast_to(
+            _periodic_noise(rng, coords, along_c, layout.roughness_scale), (len(cross_c), 2, n)
+        )
+    else:
+        noise = _smooth_noise(rng, (len(cross_c), 2), coords, layout.roughness_scale)
     recess = a * fade[:, None, :] * noise
     for j, c in enumerate(cross_c):
         r0, r1 = np.searchsorted(coords, (c - hw - a, c + hw + a))
@@ -577,8 +763,12 @@ def _render_alley(
     alley: Alley,
     layout: HSELayout,
     rng: np.random.Generator,
+    knots: np.ndarray | None = None,
 ) -> None:
-    """Cut one alley into ``free`` indexed ``[cross, along]`` of its street."""
+    """Cut one alley into ``free`` indexed ``[cross, along]`` of its street. ``knots``
+    (``(2, K)``, identical blocks): the walls' noise as a function of the depth from the
+    street's centre line, the same for every alley; ``None``: drawn from ``rng`` along the
+    world coordinate."""
     hw, a, scale = layout.street_width / 2, layout.roughness, layout.roughness_scale
     sign = 1.0 if alley.end > street else -1.0
     lo, hi = sorted((street, alley.end + sign * hw))
@@ -589,25 +779,43 @@ def _render_alley(
     depth = sign * (y - street)  # from the street centre line into the block
     reach = sign * (alley.end - street)
     fade = _fade(depth, hw + a, scale) * _fade(reach - depth, 0.0, scale)
-    recess = a * fade[None] * _smooth_noise(rng, (2,), coords[r0:r1], scale)[..., None]
+    if knots is None:
+        noise = _smooth_noise(rng, (2,), coords[r0:r1], scale)
+    else:
+        pos = np.round(np.abs(depth[:, 0]) / layout.resolution) * layout.resolution / scale
+        i0 = np.floor(pos).astype(np.int64)
+        noise = knots[:, i0] * (1.0 - (pos - i0)) + knots[:, i0 + 1] * (pos - i0)
+    recess = a * fade[None] * noise[..., None]
     dx = x - alley.along
     shaft = (dx > -hw - recess[0]) & (dx < hw + recess[1]) & (depth >= 0) & (depth <= reach)
     cap = np.hypot(dx, y - alley.end) < hw
     free[r0:r1, c0:c1] |= shaft | cap
 
 
-def _round_ring_corners(free: np.ndarray, coords: np.ndarray, layout: HSELayout) -> None:
-    """Round the outer wall at the ring road's four bends (no GVG spur into the corner)."""
+def _shape_corners_and_ends(free: np.ndarray, coords: np.ndarray, layout: HSELayout) -> None:
+    """Round the outer wall of every bend (degree-2 intersection of two perpendicular
+    segments; in the grid layout the ring road's four corners) with radius ``street_width``
+    about the block corner, and end every dead-end intersection (degree 1) in a half disc
+    about the intersection: no GVG spur into a corner, one boundary node at a dead end."""
     sw = layout.street_width
     hw = sw / 2
-    for cx, sx in ((layout.xs[0], 1.0), (layout.xs[-1], -1.0)):
-        for cy, sy in ((layout.ys[0], 1.0), (layout.ys[-1], -1.0)):
-            r0, r1 = np.searchsorted(coords, (cy - hw, cy + hw))
-            c0, c1 = np.searchsorted(coords, (cx - hw, cx + hw))
-            dist = np.hypot(
-                coords[r0:r1, None] - (cy + sy * hw), coords[None, c0:c1] - (cx + sx * hw)
-            )
-            free[r0:r1, c0:c1] = dist < sw
+    h, v = layout.h_present, layout.v_present
+    kx, ky = layout.lattice
+    deg = layout.degree
+    for j, i in zip(*np.nonzero((deg == 1) | (deg == 2)), strict=True):
+        right, left = bool(i < kx - 1 and h[j, i]), bool(i > 0 and h[j, i - 1])
+        up, down = bool(j < ky - 1 and v[i, j]), bool(j > 0 and v[i, j - 1])
+        cx, cy = layout.xs[i], layout.ys[j]
+        r0, r1 = np.searchsorted(coords, (cy - hw, cy + hw))
+        c0, c1 = np.searchsorted(coords, (cx - hw, cx + hw))
+        dy, dx = coords[r0:r1, None] - cy, coords[None, c0:c1] - cx
+        if deg[j, i] == 1:
+            ex, ey = int(right) - int(left), int(up) - int(down)
+            shaft = (ex * dx + ey * dy >= 0) & (np.abs(ey * dx - ex * dy) < hw)
+            free[r0:r1, c0:c1] = shaft | (np.hypot(dx, dy) < hw)
+        elif (right or left) and (up or down):
+            sx, sy = (1.0 if right else -1.0), (1.0 if up else -1.0)
+            free[r0:r1, c0:c1] = np.hypot(dy - sy * hw, dx - sx * hw) < sw
 
 
 def render_hse(layout: HSELayout) -> OccupancyGrid:
@@ -627,12 +835,16 @@ def render_hse(layout: HSELayout) -> OccupancyGrid:
     v_alleys = [a for a in layout.alleys if a.vertical]
     _render_streets(free, coords, layout.xs, layout.ys, layout.h_present, h_alleys, layout, rng)
     _render_streets(free.T, coords, layout.ys, layout.xs, layout.v_present, v_alleys, layout, rng)
+    knots = None
+    if layout.blocks == "identical":
+        knots = rng.random((2, int(max(layout.pitch) / layout.roughness_scale) + 2))
     for alley in layout.alleys:
         if alley.vertical:
-            _render_alley(free.T, coords, float(layout.xs[alley.street]), alley, layout, rng)
+            street = float(layout.xs[alley.street])
+            _render_alley(free.T, coords, street, alley, layout, rng, knots)
         else:
-            _render_alley(free, coords, float(layout.ys[alley.street]), alley, layout, rng)
-    _round_ring_corners(free, coords, layout)
+            _render_alley(free, coords, float(layout.ys[alley.street]), alley, layout, rng, knots)
+    _shape_corners_and_ends(free, coords, layout)
     _, components = ndimage.label(free)
     if components != 1:
         raise WorldError(f"hse: seed {layout.seed} gave {components} free regions, expected 1")
@@ -652,13 +864,16 @@ def hse(
     merge_fraction: float = 0.05,
     merge2x2_fraction: float = 0.03,
     dead_end_fraction: float = 0.08,
+    blocks: str = "varied",
+    layout: str = "grid",
+    chord_fraction: float = CHORD_FRACTION,
 ) -> OccupancyGrid:
     """A semi-unstructured hyper-symmetric world: a rough city grid (the paper's Fig. 9).
 
     Parameters
     ----------
     size_m, nodes, seed, resolution, street_width, pitch_m, roughness, roughness_scale, \
-merge_fraction, merge2x2_fraction, dead_end_fraction
+merge_fraction, merge2x2_fraction, dead_end_fraction, blocks, layout, chord_fraction
         As in :func:`hse_layout` (lengths in metres, ``resolution`` in metres per cell).
 
     Returns
@@ -673,7 +888,7 @@ merge_fraction, merge2x2_fraction, dead_end_fraction
     WorldError
         For an invalid option or a world too small for the requested lattice.
     """
-    layout = hse_layout(
+    plan = hse_layout(
         size_m,
         nodes,
         seed,
@@ -685,5 +900,8 @@ merge_fraction, merge2x2_fraction, dead_end_fraction
         merge_fraction=merge_fraction,
         merge2x2_fraction=merge2x2_fraction,
         dead_end_fraction=dead_end_fraction,
+        blocks=blocks,
+        layout=layout,
+        chord_fraction=chord_fraction,
     )
-    return render_hse(layout)
+    return render_hse(plan)
