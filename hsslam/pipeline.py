@@ -79,13 +79,17 @@ def check_map_reference(ref: dict[str, Any], path: Path, source: str) -> None:
 
 @dataclass(frozen=True)
 class WorldSpec:
-    """Which world: a ROS map file, or the generator's options (world seed ``seed``)."""
+    """Which world: a ROS map file, or the generator's options (world seed ``seed``;
+    ``blocks`` ``"varied"`` or ``"identical"``, ``layout`` ``"grid"`` or ``"sparse"``, see
+    :mod:`hsslam.world.hse`)."""
 
     map: Path | None = None
     size_m: float = 3700.0
     nodes: int = 240
     seed: int = 0
     resolution: float | None = None
+    blocks: str = "varied"
+    layout: str = "grid"
 
     def reference(self) -> dict[str, Any]:
         """The JSON reference written into a run log's header."""
@@ -96,6 +100,8 @@ class WorldSpec:
             "size_m": self.size_m,
             "nodes": self.nodes,
             "seed": self.seed,
+            "blocks": self.blocks,
+            "layout": self.layout,
         }
         if self.resolution is not None:
             ref["resolution"] = self.resolution
@@ -103,19 +109,31 @@ class WorldSpec:
 
     @classmethod
     def from_reference(cls, ref: dict[str, Any], source: str) -> WorldSpec:
-        """Inverse of :meth:`reference`."""
+        """Inverse of :meth:`reference`; a generated world's ``blocks`` and ``layout``
+        default to ``"varied"`` and ``"grid"`` (logs written before they existed)."""
+        from hsslam.world.hse import BLOCKS, LAYOUTS
+
         kind = ref.get("kind")
         if kind == "hse":
             try:
-                return cls(
+                spec = cls(
                     None,
                     float(ref["size_m"]),
                     int(ref["nodes"]),
                     int(ref["seed"]),
                     None if ref.get("resolution") is None else float(ref["resolution"]),
+                    str(ref.get("blocks", "varied")),
+                    str(ref.get("layout", "grid")),
                 )
             except (KeyError, TypeError, ValueError) as exc:
                 raise LogError(f"{source}: header field 'world' is malformed ({exc})") from None
+            for name, allowed in (("blocks", BLOCKS), ("layout", LAYOUTS)):
+                if getattr(spec, name) not in allowed:
+                    raise LogError(
+                        f"{source}: header field 'world.{name}' must be one of "
+                        f"{', '.join(allowed)}, got {getattr(spec, name)!r}"
+                    )
+            return spec
         if kind == "map":
             path = Path(str(ref.get("path", "")))
             if not path.is_file():
@@ -155,8 +173,18 @@ def build_world(spec: WorldSpec) -> tuple[OccupancyGrid, GVG]:
         name = str(spec.map)
     else:
         kwargs = {} if spec.resolution is None else {"resolution": spec.resolution}
-        grid = hse(size_m=spec.size_m, nodes=spec.nodes, seed=spec.seed, **kwargs)
-        name = f"hse(size_m={spec.size_m:g}, nodes={spec.nodes}, seed={spec.seed})"
+        grid = hse(
+            size_m=spec.size_m,
+            nodes=spec.nodes,
+            seed=spec.seed,
+            blocks=spec.blocks,
+            layout=spec.layout,
+            **kwargs,
+        )
+        name = (
+            f"hse(size_m={spec.size_m:g}, nodes={spec.nodes}, seed={spec.seed}, "
+            f"blocks={spec.blocks}, layout={spec.layout})"
+        )
     gvg = extract_gvg(grid, largest_only=False)
     pieces = [
         c for c in nx.connected_components(gvg.graph) if any(gvg.node(n).degree >= 3 for n in c)
