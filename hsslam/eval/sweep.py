@@ -64,6 +64,8 @@ def run_one(spec: RunSpec) -> SweepRecord:
         nodes=spec.nodes,
         seed=spec.world_seed,
         resolution=spec.resolution,
+        blocks=spec.blocks,
+        layout=spec.layout,
     )
     try:
         result = run(
@@ -225,6 +227,9 @@ def _check_meta(out: Path, spec: SweepSpec) -> None:
             old = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise SweepError(f"{path}: unreadable ({exc})") from None
+        if isinstance(old.get("world"), dict) and "size_m" in old["world"]:
+            # sweeps written before the generator had kinds ran the varied grid
+            old["world"] = {"blocks": "varied", "layout": "grid", **old["world"]}
         for name in _IDENTITY:
             if old.get(name) != meta[name]:
                 raise SweepError(

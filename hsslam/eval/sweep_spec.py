@@ -32,6 +32,7 @@ import numpy as np
 
 from hsslam.config import SLAMConfig, Strategy
 from hsslam.errors import ConfigError
+from hsslam.world.hse import BLOCKS, LAYOUTS
 
 
 def _canonical_json(value: Any) -> str:
@@ -61,6 +62,8 @@ class RunSpec:
         The base :class:`SLAMConfig` as canonical JSON.
     overrides_json
         Config overrides of this grid point as canonical JSON (``"{}"`` for none).
+    blocks, layout
+        The generated world's kinds (see :mod:`hsslam.world.hse`; unused with a map).
     """
 
     map: str | None
@@ -75,6 +78,8 @@ class RunSpec:
     sim_seed: int
     config_json: str
     overrides_json: str = "{}"
+    blocks: str = "varied"
+    layout: str = "grid"
 
     @property
     def key(self) -> str:
@@ -120,8 +125,9 @@ class SweepSpec:
     ----------
     strategies, uncertainties, systematics, seeds
         The grid's axes; ``seeds`` is the number of seed indices.
-    map, size_m, nodes, resolution
-        The world: a map file, or the generator's options (metres, meet nodes, metres/cell).
+    map, size_m, nodes, resolution, blocks, layout
+        The world: a map file, or the generator's options (metres, meet nodes, metres/cell,
+        ``"varied"``/``"identical"`` blocks, ``"grid"``/``"sparse"`` layout).
     root_seed
         Root of every derived seed.
     world_seed
@@ -140,6 +146,8 @@ class SweepSpec:
     size_m: float = 3700.0
     nodes: int = 240
     resolution: float | None = None
+    blocks: str = "varied"
+    layout: str = "grid"
     root_seed: int = 0
     world_seed: int | None = None
     config: SLAMConfig = field(default_factory=SLAMConfig)
@@ -156,6 +164,12 @@ class SweepSpec:
                 raise ConfigError(
                     f"sweep: systematic error must be two positive numbers, got {(ed, eb)}"
                 )
+        for name, value, allowed in (
+            ("--blocks", self.blocks, BLOCKS),
+            ("--layout", self.layout, LAYOUTS),
+        ):
+            if value not in allowed:
+                raise ConfigError(f"option '{name}': must be {' or '.join(allowed)}, got {value!r}")
         if self.seeds < 1:
             raise ConfigError(f"sweep: seeds must be >= 1, got {self.seeds}")
         if self.root_seed < 0:
@@ -176,6 +190,8 @@ class SweepSpec:
             "nodes": self.nodes,
             "resolution": self.resolution,
             "world_seed": self.world_seed,
+            "blocks": self.blocks,
+            "layout": self.layout,
         }
 
     def seeds_of(self, index: int) -> tuple[int, int]:
@@ -210,6 +226,8 @@ class SweepSpec:
                 sim_seed=seeds[i][1],
                 config_json=config_json,
                 overrides_json=_canonical_json(dict(over)),
+                blocks=self.blocks,
+                layout=self.layout,
             )
 
 

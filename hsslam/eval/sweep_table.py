@@ -52,6 +52,8 @@ class SweepRecord:
     seed_index: int
     world_seed: int
     sim_seed: int
+    blocks: str = "varied"
+    layout: str = "grid"
     status: str = "complete"
     gvg_nodes: int = 0
     gvg_edges: int = 0
@@ -160,6 +162,8 @@ def _spec_fields(spec: RunSpec) -> dict[str, Any]:
         "seed_index": spec.seed_index,
         "world_seed": spec.world_seed,
         "sim_seed": spec.sim_seed,
+        "blocks": spec.blocks,
+        "layout": spec.layout,
     }
 
 
