@@ -22,6 +22,30 @@ world_app = typer.Typer(help="Generate worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
 
 OutDir = Annotated[Path, typer.Option("--out", help="Output directory (created if missing).")]
+Blocks = Annotated[
+    str,
+    typer.Option(
+        help="Generated world's blocks: varied (each its own rough walls) or identical "
+        "(copies of one block: crossings of a kind give the same scan)."
+    ),
+]
+Layout = Annotated[
+    str,
+    typer.Option(
+        help="Generated world's streets: grid (a lattice with merged blocks and alleys) or "
+        "sparse (a spanning tree of the lattice plus a few loops)."
+    ),
+]
+
+
+def _check_kinds(blocks: str, layout: str) -> None:
+    """Refuse an unknown ``--blocks`` or ``--layout`` before any work is done."""
+    from hsslam.errors import ConfigError
+    from hsslam.world.hse import BLOCKS, LAYOUTS
+
+    for name, value, allowed in (("blocks", blocks, BLOCKS), ("layout", layout, LAYOUTS)):
+        if value not in allowed:
+            raise ConfigError(f"option '--{name}': must be {' or '.join(allowed)}, got {value!r}")
 
 
 @world_app.command("hse")
@@ -33,12 +57,15 @@ def world_hse(
     resolution: Annotated[
         float | None, typer.Option(help="Metres per cell (default: the generator's).")
     ] = None,
+    blocks: Blocks = "varied",
+    layout: Layout = "grid",
 ) -> None:
     """Generate a hyper-symmetric world and write OUT/map.yaml + OUT/map.pgm."""
     from hsslam.world import hse, save_map
 
+    _check_kinds(blocks, layout)
     kwargs = {} if resolution is None else {"resolution": resolution}
-    grid = hse(size_m=size_m, nodes=nodes, seed=seed, **kwargs)
+    grid = hse(size_m=size_m, nodes=nodes, seed=seed, blocks=blocks, layout=layout, **kwargs)
     path = save_map(grid, out / "map.yaml")
     rows, cols = grid.shape
     typer.echo(f"wrote {path} ({cols} x {rows} cells at {grid.resolution:g} m)")
@@ -132,6 +159,8 @@ def run_command(
     config: Annotated[Path | None, typer.Option(help="SLAM config YAML.")] = None,
     size_m: Annotated[float, typer.Option(help="Generated world's edge (m).")] = 3700.0,
     nodes: Annotated[int, typer.Option(help="Generated world's meet nodes.")] = 240,
+    blocks: Blocks = "varied",
+    layout: Layout = "grid",
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
     log_compression: Annotated[
         str, typer.Option(help="run.mcap chunk compression: zstd, lz4 or none.")
@@ -146,8 +175,11 @@ def run_command(
         raise ConfigError(
             f"option '--uncertainty': must be a finite number >= 0, got {uncertainty}"
         )
+    _check_kinds(blocks, layout)
     cfg = _load_config(config, strategy=strategy, calibration=False if no_calibration else None)
-    world = WorldSpec(map=map_yaml, size_m=size_m, nodes=nodes, seed=seed)
+    world = WorldSpec(
+        map=map_yaml, size_m=size_m, nodes=nodes, seed=seed, blocks=blocks, layout=layout
+    )
     result = run(
         world,
         uncertainty=uncertainty,
@@ -219,6 +251,8 @@ def sweep_command(
     ] = None,
     size_m: Annotated[float, typer.Option(help="Generated world's edge (m).")] = 3700.0,
     nodes: Annotated[int, typer.Option(help="Generated world's meet nodes.")] = 240,
+    blocks: Blocks = "varied",
+    layout: Layout = "grid",
     world_seed: Annotated[
         int | None,
         typer.Option(help="One generated world for all runs (default: one per seed index)."),
@@ -241,6 +275,7 @@ def sweep_command(
     )
     from hsslam.eval.sweep_stats import aggregate, format_groups, write_groups
 
+    _check_kinds(blocks, layout)
     if executor is None:
         executor = "dask" if scheduler else ("processes" if workers > 1 else "serial")
     if executor not in ("serial", "processes", "dask"):
@@ -258,6 +293,8 @@ def sweep_command(
         map=map_yaml,
         size_m=size_m,
         nodes=nodes,
+        blocks=blocks,
+        layout=layout,
         root_seed=root_seed,
         world_seed=world_seed,
         config=cfg,
@@ -273,6 +310,8 @@ def sweep_command(
     )
     groups = aggregate(result.records)
     write_groups(out / "summary.csv", groups)
+    if map_yaml is None:
+        typer.echo(f"world: generated hse, blocks {blocks}, layout {layout}")
     typer.echo(format_groups(groups))
     written = ["sweep.csv", "sweep.json", "config.yaml", "summary.csv"]
     if figures:
