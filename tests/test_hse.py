@@ -13,6 +13,7 @@ from scipy.spatial.distance import pdist
 
 from hsslam.errors import WorldError
 from hsslam.world import FREE, OCCUPIED, HSELayout, OccupancyGrid, hse, hse_layout, render_hse
+from hsslam.world.hse import BLOCKS, LAYOUTS
 
 SMALL = {"size_m": 800.0, "nodes": 30}
 
@@ -29,20 +30,20 @@ def _cell(layout: HSELayout, x: float, y: float) -> tuple[int, int]:
 
 def _centre_line_clearance(layout: HSELayout, grid: OccupancyGrid) -> np.ndarray:
     """Distance (metres) to the nearest occupied cell at cells on the centre lines of all
-    open street segments and of all alleys, but for the street width around the ring road's
-    four bends (where the centre lines cut the rounded corner)."""
+    open street segments and of all alleys, but for the street width around every bend
+    (degree-2 intersection: where the centre lines cut the rounded corner)."""
     edt = ndimage.distance_transform_edt(grid.free) * layout.resolution
     res, sw = layout.resolution, layout.street_width
-    kx, ky = layout.lattice
+    bend = layout.degree == 2  # the grid's ring corners, the sparse layout's L bends too
     values = []
     for j, i in zip(*np.nonzero(layout.h_present), strict=True):
-        x0 = layout.xs[i] + (sw if i == 0 and j in (0, ky - 1) else 0.0)
-        x1 = layout.xs[i + 1] - (sw if i + 1 == kx - 1 and j in (0, ky - 1) else 0.0)
+        x0 = layout.xs[i] + (sw if bend[j, i] else 0.0)
+        x1 = layout.xs[i + 1] - (sw if bend[j, i + 1] else 0.0)
         cols = np.arange(int(x0 // res), int(x1 // res) + 1)
         values.append(edt[int(layout.ys[j] // res), cols])
     for i, j in zip(*np.nonzero(layout.v_present), strict=True):
-        y0 = layout.ys[j] + (sw if j == 0 and i in (0, kx - 1) else 0.0)
-        y1 = layout.ys[j + 1] - (sw if j + 1 == ky - 1 and i in (0, kx - 1) else 0.0)
+        y0 = layout.ys[j] + (sw if bend[j, i] else 0.0)
+        y1 = layout.ys[j + 1] - (sw if bend[j + 1, i] else 0.0)
         rows = np.arange(int(y0 // res), int(y1 // res) + 1)
         values.append(edt[rows, int(layout.xs[i] // res)])
     for a in layout.alleys:
@@ -309,7 +310,9 @@ def test_layout_meet_count_tracks_request(nodes: int, seed: int) -> None:
 # --- with the GVG extractor ---------------------------------------------------------------
 
 
-def _check_gvg_against_layout(layout: HSELayout, grid: OccupancyGrid) -> None:
+def _check_gvg_against_layout(
+    layout: HSELayout, grid: OccupancyGrid, loops_below_blocks: bool = True
+) -> None:
     from hsslam.gvg import extract_gvg
 
     gvg = extract_gvg(grid)
@@ -321,12 +324,16 @@ def _check_gvg_against_layout(layout: HSELayout, grid: OccupancyGrid) -> None:
     # cycle rank = bounded faces: one per block or merged block
     faces = gvg.graph.number_of_edges() - len(gvg) + 1
     kx, ky = layout.lattice
-    assert faces == layout.expected_faces < (kx - 1) * (ky - 1)
+    assert faces == layout.expected_faces
+    assert faces < (kx - 1) * (ky - 1) or not loops_below_blocks
     xy = np.array([gvg.node(i).xy for i in gvg.node_ids])
     assert pdist(xy).min() >= layout.street_width
     # each node sits at its planned place (one to one, within a quarter street width)
     for ids, planned in ((meet, layout.meet_xy), (boundary, layout.boundary_xy)):
         got = np.array([gvg.node(i).xy for i in ids]).reshape(-1, 2)
+        if len(planned) == 0:
+            assert len(got) == 0
+            continue
         dist = np.linalg.norm(got[:, None, :] - planned[None, :, :], axis=2)
         assert np.all(dist.min(axis=1) <= layout.street_width / 4)
         assert len(set(dist.argmin(axis=1).tolist())) == len(planned)
@@ -347,3 +354,226 @@ def test_small_world_gvg_has_the_planned_nodes(seed: int) -> None:
     assert abs(layout.expected_meet_nodes - 30) <= 3
     assert layout.expected_boundary_nodes >= 1
     _check_gvg_against_layout(layout, render_hse(layout))
+
+
+# --- identical blocks ----------------------------------------------------------------------
+
+
+def _plus_crossings(layout: HSELayout) -> list[tuple[int, int]]:
+    """``(j, i)`` of the interior intersections with all four segments open and no alley on
+    them (what a sensor of range < pitch / 2 sees there is the crossing and its walls)."""
+    kx, ky = layout.lattice
+    with_alley = {(a.vertical, a.street, a.segment) for a in layout.alleys}
+    out = []
+    for j in range(1, ky - 1):
+        for i in range(1, kx - 1):
+            segs = [(False, j, i - 1), (False, j, i), (True, i, j - 1), (True, i, j)]
+            present = [(layout.v_present if v else layout.h_present)[a, b] for v, a, b in segs]
+            if all(present) and not with_alley.intersection(segs):
+                out.append((j, i))
+    return out
+
+
+def _windows(layout: HSELayout, grid: OccupancyGrid, half_m: float) -> np.ndarray:
+    """``(n, 2h + 1, 2h + 1)`` free masks centred on the cells of the + crossings."""
+    h = int(half_m // layout.resolution)
+    wins = []
+    for j, i in _plus_crossings(layout):
+        r, c = _cell(layout, layout.xs[i], layout.ys[j])
+        wins.append(grid.free[r - h : r + h + 1, c - h : c + h + 1])
+    return np.array(wins)
+
+
+@pytest.fixture(scope="module")
+def identical_world() -> tuple[HSELayout, OccupancyGrid]:
+    layout = hse_layout(blocks="identical")
+    return layout, render_hse(layout)
+
+
+def test_identical_blocks_repeat_cell_for_cell(
+    identical_world: tuple[HSELayout, OccupancyGrid],
+    default_world: tuple[HSELayout, OccupancyGrid],
+) -> None:
+    layout, grid = identical_world
+    res = layout.resolution
+    # one pitch of whole cells, the same for every segment
+    for lines in (layout.xs, layout.ys):
+        steps = np.diff(lines)
+        assert np.all(steps == steps[0]) and (steps[0] / res) % 1.0 == 0.0
+    assert np.allclose((layout.xs / res) % 1.0, 0.5)
+    # what the 80 m sensor sees around every + crossing of the interior is one pattern ...
+    half = 100.0
+    assert half < min(layout.pitch) / 2 - layout.street_width
+    wins = _windows(layout, grid, half)
+    assert len(wins) >= 50
+    assert all(np.array_equal(w, wins[0]) for w in wins[1:])
+    # ... and its walls are rough (not a plain cross)
+    assert 0.25 < wins[0].mean() < 0.5
+    assert len({int(w.sum()) for w in wins}) == 1
+    # the varied world's windows all differ
+    vlayout, vgrid = default_world
+    vwins = _windows(vlayout, vgrid, half)
+    differ = [(vwins[0] != w).sum() for w in vwins[1:]]
+    assert min(differ) > 100
+
+
+def test_identical_blocks_keep_the_varied_layout() -> None:
+    for seed in (0, 1):
+        varied, identical = (hse_layout(**SMALL, seed=seed, blocks=b) for b in BLOCKS)
+        assert np.array_equal(varied.h_present, identical.h_present)
+        assert np.array_equal(varied.v_present, identical.v_present)
+        assert [(a.vertical, a.street, a.segment) for a in varied.alleys] == [
+            (a.vertical, a.street, a.segment) for a in identical.alleys
+        ]
+        assert identical.blocks == "identical" and varied.blocks == "varied"
+
+
+def test_identical_alleys_are_one_pattern(
+    identical_world: tuple[HSELayout, OccupancyGrid],
+) -> None:
+    layout, grid = identical_world
+    assert len(layout.alleys) >= 5
+    offsets, depths, shapes = set(), set(), set()
+    res = layout.resolution
+    for a in layout.alleys:
+        along_c, cross_c = (layout.ys, layout.xs) if a.vertical else (layout.xs, layout.ys)
+        offsets.add(a.along - along_c[a.segment])
+        depths.add(abs(a.end - cross_c[a.street]))
+        # the alley's raster from its mouth to its end, in the alley's own frame
+        sign = 1 if a.end > cross_c[a.street] else -1
+        free = grid.free.T if a.vertical else grid.free
+        r0 = int(cross_c[a.street] // res)
+        rows = r0 + sign * np.arange(
+            int(layout.street_width // res), int(abs(a.end - cross_c[a.street]) // res) + 8
+        )
+        c = int(a.along // res)
+        shapes.add(free[rows, c - 10 : c + 11].tobytes())
+    assert len(offsets) == 1 and len(depths) == 1
+    assert offsets.pop() == pytest.approx(layout.pitch[0] / 2, abs=res)
+    assert len(shapes) <= 2  # one pattern, or its mirror image across the street
+
+
+def _crossing_scan_p(layout: HSELayout, grid: OccupancyGrid, pairs: int) -> list[float]:
+    """Scan-test p-values of simulated scans at pairs of + crossings (the second robot
+    up to a cell off the meet point), as the SLAM runs it (range sigma with a quarter cell)."""
+    from hsslam.associate.scan import scan_probability
+    from hsslam.robot import RobotParams
+    from hsslam.robot.sensor import RayCaster, take_scan
+
+    params = RobotParams()
+    caster = RayCaster(grid)
+    rng = np.random.default_rng(5)
+    sigma = math.hypot(params.range_sigma, 0.25 * layout.resolution)
+    crossings = _plus_crossings(layout)
+    p = []
+    for _ in range(pairs):
+        (j0, i0), (j1, i1) = (crossings[n] for n in rng.choice(len(crossings), 2, replace=False))
+        scans = []
+        for j, i, jitter in ((j0, i0, 0.0), (j1, i1, layout.resolution / 2)):
+            pose = np.array([layout.xs[i], layout.ys[j], 0.0])
+            pose[:2] += rng.uniform(-jitter, jitter, 2)
+            scans.append(take_scan(caster, pose, params.n_beams, params.max_range,
+                                   params.range_sigma, rng))  # fmt: skip
+        p.append(scan_probability(scans[1], 0.0, scans[0], sigma))
+    return p
+
+
+def test_scans_at_identical_crossings_pass_the_scan_test(
+    identical_world: tuple[HSELayout, OccupancyGrid],
+    default_world: tuple[HSELayout, OccupancyGrid],
+) -> None:
+    same = _crossing_scan_p(*identical_world, pairs=6)
+    assert min(same) > 1e-3
+    varied = _crossing_scan_p(*default_world, pairs=6)
+    assert max(varied) < 1e-3
+
+
+# --- the sparse layout -----------------------------------------------------------------------
+
+
+def test_sparse_default_fits_the_paper() -> None:
+    from hsslam.gvg import extract_gvg
+
+    for seed in (0, 1):
+        layout = hse_layout(seed=seed, layout="sparse")
+        grid = render_hse(layout)
+        _check_gvg_against_layout(layout, grid)
+        gvg = extract_gvg(grid)
+        assert abs(len(gvg) - 240) <= 0.15 * 240
+        kx, ky = layout.lattice
+        chords = round(0.02 * (kx * ky - 1))
+        # a spanning tree plus its chords: each chord closes one loop
+        assert gvg.graph.number_of_edges() - len(gvg) + 1 == chords == layout.expected_faces
+        assert 5 <= chords <= 15
+        assert len(gvg.boundary_nodes) > 0.3 * len(gvg)  # a tree's many dead ends
+        _, count = ndimage.label(grid.free)
+        assert count == 1
+
+
+def test_sparse_and_identical_combine() -> None:
+    layout = hse_layout(layout="sparse", blocks="identical")
+    grid = render_hse(layout)
+    assert (layout.layout, layout.blocks) == ("sparse", "identical")
+    plain = hse_layout(layout="sparse")
+    assert np.array_equal(layout.h_present, plain.h_present)
+    wins = _windows(layout, grid, 60.0)
+    assert len(wins) >= 3
+    assert all(np.array_equal(w, wins[0]) for w in wins[1:])
+    assert grid == hse(layout="sparse", blocks="identical")
+    assert grid != render_hse(plain)
+
+
+def test_sparse_is_deterministic_and_seeded() -> None:
+    a, b = (hse(**SMALL, seed=4, layout="sparse") for _ in range(2))
+    assert np.array_equal(a.cells, b.cells)
+    other = hse_layout(**SMALL, seed=5, layout="sparse")
+    mine = hse_layout(**SMALL, seed=4, layout="sparse")
+    assert not np.array_equal(other.h_present, mine.h_present)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"blocks": "same"}, r"option 'blocks' must be 'varied' or 'identical', got 'same'"),
+        ({"layout": "tree"}, r"option 'layout' must be 'grid' or 'sparse', got 'tree'"),
+        ({"layout": None}, r"option 'layout' must be 'grid' or 'sparse', got None"),
+        ({"chord_fraction": 2.0}, r"option 'chord_fraction' must be in \[0, 1\.0\], got 2\.0"),
+    ],
+)
+def test_bad_kinds_raise_one_line_world_error(kwargs: dict, match: str) -> None:
+    with pytest.raises(WorldError, match=match) as info:
+        hse(**SMALL, **kwargs)
+    assert "\n" not in str(info.value)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    size_m=st.floats(500.0, 1000.0),
+    nodes=st.integers(6, 30),
+    seed=st.integers(0, 2**32 - 1),
+    blocks=st.sampled_from(BLOCKS),
+    layout=st.sampled_from(LAYOUTS),
+    chord_fraction=st.sampled_from([0.0, 0.02, 0.1]),
+)
+def test_small_kinds_keep_the_generator_invariants(
+    size_m: float, nodes: int, seed: int, blocks: str, layout: str, chord_fraction: float
+) -> None:
+    kwargs = {"blocks": blocks, "layout": layout, "chord_fraction": chord_fraction}
+    try:
+        plan = hse_layout(size_m, nodes, seed, **kwargs)
+    except WorldError as exc:
+        assert "too small" in str(exc)
+        return
+    grid = render_hse(plan)
+    assert grid == hse(size_m, nodes, seed, **kwargs)
+    _, count = ndimage.label(grid.free)
+    assert count == 1
+    assert _centre_line_clearance(plan, grid).min() >= plan.street_width / 2 - plan.resolution
+    deg = plan.degree
+    if layout == "sparse":
+        kx, ky = plan.lattice
+        assert np.all(deg >= 1)  # a spanning tree reaches every intersection
+        assert plan.expected_faces == min(
+            round(chord_fraction * (kx * ky - 1)), 2 * kx * ky - kx - ky - (kx * ky - 1)
+        )
+    _check_gvg_against_layout(plan, grid, loops_below_blocks=False)
