@@ -29,6 +29,34 @@ streets cut into it:
 The lattice (``kx``, ``ky``) is chosen so that the expected number of meet nodes,
 ``#intersections of degree >= 3 + #alleys``, is the closest to ``nodes``.
 
+Two options choose the kind of world (the defaults, ``blocks="varied"`` and
+``layout="grid"``, are the world described above, bit for bit):
+
+- ``blocks="identical"``: every block is a copy of one rough block, so crossings of a kind
+  give the same scan up to sensor noise (the paper's "sensor data similar with each other").
+  The street pitch is a whole number of cells (``floor`` of the even spacing, the lattice
+  centred in the world), and a wall's recess is a function of the position *relative to its
+  segment* (in cells from the segment's first street), from one set of noise knots per side
+  and street direction shared by every segment; alleys sit at the middle of their wall,
+  ``mean(ALLEY_DEPTH)`` of the block deep, with one set of wall knots for all alleys (an alley
+  into the block above a street is the mirror image of one into the block below). Merged
+  blocks and removed intersections are rock bounded by these same walls. The layout's random
+  draws are unchanged, so a seed gives the same merges and alley blocks in both kinds.
+- ``layout="sparse"``: a street network with few loops, fitting the paper's about 240 nodes in
+  3.7 km x 3.7 km: a uniform random spanning tree of a square ``k x k`` lattice (Wilson's
+  algorithm), plus ``round(chord_fraction * (k^2 - 1))`` other lattice segments, chosen at
+  random, as chords (each closes one loop; the default ``chord_fraction = 0.02``, about one loop
+  per 50 tree segments, gives 9 loops at ``k = 21``: loops inside the tree for loop closure to
+  matter, few enough that breadth-first exploration keeps a small frontier). Degree-2
+  intersections are bends or straight runs, not GVG nodes; degree-1 intersections are dead
+  ends, closed by a half disc about the intersection (a GVG boundary node there), and every
+  bend's outer wall is rounded like the ring road's corners. About 55 % of a uniform spanning
+  tree's vertices have a degree other than 2, so ``k`` is chosen among a few around
+  ``sqrt(nodes / 0.55)`` as the one whose drawn network's node count (meet + dead ends) is the
+  closest to ``nodes`` (at the default 3700 m / 240: ``k = 21``, 235-263 nodes for seeds 0-2).
+  There is no ring road, and ``merge_fraction``, ``merge2x2_fraction`` and
+  ``dead_end_fraction`` are not used.
+
 Generation is two steps: :func:`hse_layout` draws the plan (cheap, a few milliseconds: the
 street lines, removed segments and alleys, with the expected GVG counts and node positions)
 and :func:`render_hse` rasterises it; :func:`hse` does both. Randomness: the layout draws
