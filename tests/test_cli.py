@@ -33,6 +33,37 @@ def test_world_and_gvg_commands(tmp_path, capsys):
     assert (tmp_path / "g" / "gvg.png").stat().st_size > 10_000
 
 
+def test_world_kinds_on_the_command_line(tmp_path, capsys):
+    from hsslam.world import hse, load_map
+
+    args = ("world", "hse", "--size-m", 800, "--nodes", 30, "--seed", 3)
+    code, _, _ = _run(capsys, *args, "--blocks", "identical", "--layout", "sparse",
+                      "--out", tmp_path / "w")  # fmt: skip
+    assert code == 0
+    grid = load_map(tmp_path / "w" / "map.yaml")
+    want = hse(size_m=800.0, nodes=30, seed=3, blocks="identical", layout="sparse")
+    assert grid == want and grid != hse(size_m=800.0, nodes=30, seed=3)
+    code, _, _ = _run(capsys, "gvg", tmp_path / "w" / "map.yaml", "--out", tmp_path / "g")
+    gvg = json.loads((tmp_path / "g" / "gvg.json").read_text())
+    boundary = [n for n in gvg["nodes"] if n["type"] == "boundary"]
+    assert code == 0 and len(boundary) > 0.3 * len(gvg["nodes"])  # the tree's dead ends
+
+
+def test_run_records_the_world_kinds(tmp_path, capsys):
+    args = ("run", "--size-m", 800, "--nodes", 30, "--uncertainty", 0, "--no-progress")
+    code, out, _ = _run(capsys, *args, "--blocks", "identical", "--out", tmp_path / "r")
+    assert code == 0, out
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["world"]["blocks"] == "identical"
+    assert summary["world"]["layout"] == "grid"
+    code, _, _ = _run(
+        capsys, "replay", tmp_path / "r" / "run.mcap", "--out", tmp_path / "p", "--no-progress"
+    )
+    assert code == 0
+    again = json.loads((tmp_path / "p" / "summary.json").read_text())
+    assert again["world"] == summary["world"] and again["gvg_nodes"] == summary["gvg_nodes"]
+
+
 def test_gvg_command_on_a_real_map(tmp_path, capsys):
     code, out, _ = _run(capsys, "gvg", shared_map("warehouse032"), "--out", tmp_path)
     assert code == 0 and "degree 4: 44" in out
@@ -62,6 +93,12 @@ def test_run_and_replay_commands(tmp_path, capsys):
         (("run", "--nodes", "2", "--out", "X"), 1, "option 'nodes'"),
         (("run", "--nodes", "many", "--out", "X"), 2, "Invalid value for '--nodes'"),
         (("run", "--bogus"), 2, "No such option: --bogus"),
+        (("run", "--blocks", "same", "--out", "X"), 1, "option '--blocks': must be varied or"),
+        (("run", "--layout", "tree", "--out", "X"), 1, "option '--layout': must be grid or"),
+        (("world", "hse", "--blocks", "x", "--out", "X"), 1, "option '--blocks'"),
+        (("world", "hse", "--layout", "x", "--out", "X"), 1, "option '--layout'"),
+        (("sweep", "--layout", "x", "--out", "X"), 1, "option '--layout'"),
+        (("sweep", "--blocks", "x", "--out", "X"), 1, "option '--blocks'"),
         (("replay", "missing.mcap", "--out", "X"), 1, "missing.mcap"),
         (("gvg", "missing.yaml", "--out", "X"), 1, "missing.yaml"),
     ],
