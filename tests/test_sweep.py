@@ -3,9 +3,11 @@ killed with SIGKILL and restarted, crash-safe table I/O, bad input, the sweep fi
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -33,6 +35,7 @@ from hsslam.eval.sweep_table import (
     format_row,
 )
 from hsslam.plot import plot_sweep
+from hsslam.world import hse_layout
 
 from .helpers import ROOT
 
@@ -175,6 +178,8 @@ def _records(draw):
         seed_index=draw(st.integers(0, 10**6)),
         world_seed=draw(st.integers(0, 2**32 - 1)),
         sim_seed=draw(st.integers(0, 2**32 - 1)),
+        blocks=draw(st.sampled_from(["varied", "identical"])),
+        layout=draw(st.sampled_from(["grid", "sparse"])),
         status=draw(_text),
         success_rate=draw(_float),
         map_correct=draw(st.booleans()),
@@ -397,6 +402,46 @@ def test_directory_of_another_sweep_is_refused(serial_sweep):
         run_sweep(other, out, progress=False)
     with pytest.raises(SweepError, match="another world"):
         run_sweep(replace(SPEC, nodes=21), out, progress=False)
+
+
+def test_world_kinds_are_part_of_the_sweep_world(serial_sweep, tmp_path):
+    result, out = serial_sweep
+    assert {(r.blocks, r.layout) for r in result.records} == {("varied", "grid")}
+    with pytest.raises(SweepError, match="another world"):
+        run_sweep(replace(SPEC, blocks="identical"), out, progress=False)
+    # a directory written before the kinds existed continues as varied / grid
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    meta = json.loads((old / "sweep.json").read_text())
+    del meta["world"]["blocks"], meta["world"]["layout"]
+    (old / "sweep.json").write_text(json.dumps(meta))
+    again = run_sweep(SPEC, old, progress=False)
+    assert (again.ran, again.reused) == (0, len(result.records))
+
+
+def test_sweep_of_identical_sparse_worlds(tmp_path):
+    spec = replace(
+        SPEC, strategies=("rnna",), uncertainties=(0.0,), seeds=1, blocks="identical",
+        layout="sparse",
+    )  # fmt: skip
+    assert [(r.blocks, r.layout) for r in spec.runs()] == [("identical", "sparse")]
+    result = run_sweep(spec, tmp_path, progress=False)
+    (record,) = result.records
+    assert (record.blocks, record.layout, record.status) == ("identical", "sparse", "complete")
+    plan = hse_layout(
+        size_m=700.0, nodes=20, seed=record.world_seed, blocks="identical", layout="sparse"
+    )
+    assert record.gvg_nodes == plan.expected_meet_nodes + plan.expected_boundary_nodes
+    rows = list(csv.DictReader((tmp_path / "sweep.csv").open()))
+    assert (rows[0]["blocks"], rows[0]["layout"]) == ("identical", "sparse")
+    meta = json.loads((tmp_path / "sweep.json").read_text())
+    assert (meta["world"]["blocks"], meta["world"]["layout"]) == ("identical", "sparse")
+
+
+@pytest.mark.parametrize(("field", "value"), [("blocks", "same"), ("layout", "tree")])
+def test_bad_world_kind_in_a_sweep(field, value):
+    with pytest.raises(ConfigError, match=rf"option '--{field}': must be"):
+        SweepSpec(**{field: value})
 
 
 def test_refused_world_is_a_record_not_a_crash(tmp_path):
