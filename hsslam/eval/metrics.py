@@ -23,26 +23,12 @@ the map broke"; 1.0 for a correct run).
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from hsslam.gvg.graph import GVG
-
-
-@dataclass(frozen=True)
-class Arrival:
-    """One arrival at a node, as the SLAM decided it.
-
-    ``outcome`` is ``new``, ``match``, ``known`` (a move along a known edge) or ``ambiguous``;
-    ``map_node`` is the map node the robot was put at, after any deferred decision;
-    ``candidates`` how many hypotheses passed each MLDA layer."""
-
-    step: int
-    through_unexplored: bool
-    outcome: str
-    map_node: int
-    candidates: dict[str, int] = field(default_factory=dict)
+from hsslam.records import Arrival  # re-exported: the SLAM makes it, this module scores it
 
 
 @dataclass(frozen=True)

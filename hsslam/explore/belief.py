@@ -28,7 +28,7 @@ import networkx as nx
 import numpy as np
 
 from hsslam.errors import ExploreError
-from hsslam.gvg.graph import NodeType
+from hsslam.records import NodeType
 
 
 @dataclass(frozen=True)

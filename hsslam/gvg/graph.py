@@ -15,21 +15,14 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
-from enum import StrEnum
 
 import networkx as nx
 import numpy as np
 
 from hsslam.errors import GVGError
+from hsslam.records import NodeType  # re-exported: its home is the bottom layer
 
 EdgeKey = tuple[int, int, int]
-
-
-class NodeType(StrEnum):
-    """Kind of GVG node."""
-
-    MEET = "meet"
-    BOUNDARY = "boundary"
 
 
 @dataclass(frozen=True)
