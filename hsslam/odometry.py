@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hsslam.associate.covariance import additive_to_local
+from hsslam.geometry import additive_to_local
 from hsslam.robot.covariance import odometry_covariance
 from hsslam.robot.kinematics import (
     NO_ERROR,

@@ -10,7 +10,8 @@ node is new, one of the open candidate nodes (a loop closure), or ambiguous:
 2. **Odometry layer** (:mod:`~hsslam.associate.odometry`): chi-square(3) p-value of the
    Mahalanobis distance between the measured relative pose of the candidate's frame and the
    backend's estimate, with the joint marginal and the traversal covariance (converted to
-   gtsam's local convention in :mod:`~hsslam.associate.covariance`).
+   gtsam's local convention in :mod:`~hsslam.geometry`, re-exported by
+   :mod:`~hsslam.associate.covariance`).
 3. **Scan layer** (:mod:`~hsslam.associate.scan`): trimmed chi-square test of the arrival scan
    against the stored scan under the hypothesised heading, with a fitted small sensor offset.
 

@@ -1,116 +1,18 @@
-"""Covariance conventions: the simulator's additive (x, y, theta) and gtsam's tangent space.
+"""Covariance conventions of the association: re-exported from :mod:`hsslam.geometry`.
 
-The simulator's traversal covariance ``Sigma`` is that of the arrival pose's additive
-coordinates ``(x, y, theta)`` in the departure frame: a sample is ``(x + dx, y + dy, theta +
-dtheta)``. gtsam's ``BetweenFactorPose2`` and the backend's gate take covariances in the
-tangent space of the pose, right perturbation: a sample is ``z * Expmap(xi)``. To first order
-``z * Expmap(xi)`` moves the position by ``R(theta_z) xi_xy`` and the heading by ``xi_theta``,
-so ``xi = blockdiag(R(theta_z)^T, 1) d`` and::
-
-    Sigma_local = blockdiag(R^T, 1) Sigma blockdiag(R, 1).
-
-Composing with constant poses (the pipeline's ``depart_rot * odometry * arrive_rot^-1``):
-``A * (o * Expmap(eta)) * B = (A o B) * Expmap(Ad_{B^-1} eta)`` exactly, so the left constant
-does not change the local covariance and the right one maps it by the adjoint of ``B^-1``.
+The conversions between the simulator's additive ``(x, y, theta)`` covariance and gtsam's
+tangent-space (local, right-perturbation) one, and the node-to-node measurement built from a
+traversal, are pure Pose2 geometry: they live in the bottom-layer :mod:`hsslam.geometry` so
+that :mod:`hsslam.odometry` need not import the association. Their docstrings are there.
 """
 
 from __future__ import annotations
 
-import math
+from hsslam.geometry import (
+    additive_to_local,
+    compose_right,
+    local_to_additive,
+    relative_measurement,
+)
 
-import gtsam
-import numpy as np
-
-from hsslam.associate.records import AssociationError
-
-
-def _cov3(cov: object, field_name: str) -> np.ndarray:
-    arr = np.array(cov, dtype=float)
-    if arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
-        raise AssociationError(f"{field_name}: expected a finite 3x3 covariance, got {arr!r}")
-    return arr
-
-
-def _rot_block(theta: float) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def additive_to_local(cov: object, theta: float) -> np.ndarray:
-    """Convert an additive ``(x, y, theta)`` covariance of a pose with heading ``theta``
-    (radians) into gtsam's local (tangent, right-perturbation) convention (m^2, rad^2)."""
-    sigma = _cov3(cov, "cov")
-    r = _rot_block(theta)
-    out = r.T @ sigma @ r
-    return 0.5 * (out + out.T)
-
-
-def local_to_additive(cov: object, theta: float) -> np.ndarray:
-    """Inverse of :func:`additive_to_local`."""
-    sigma = _cov3(cov, "cov")
-    r = _rot_block(theta)
-    out = r @ sigma @ r.T
-    return 0.5 * (out + out.T)
-
-
-def compose_right(cov_local: object, right: gtsam.Pose2) -> np.ndarray:
-    """Local covariance of ``A * o * right`` given the local covariance of ``o`` (for any
-    constant ``A``): ``Ad_{right^-1} Sigma Ad_{right^-1}^T``."""
-    sigma = _cov3(cov_local, "cov_local")
-    ad = np.asarray(right.inverse().AdjointMap(), dtype=float)
-    out = ad @ sigma @ ad.T
-    return 0.5 * (out + out.T)
-
-
-def relative_measurement(
-    odometry: object,
-    covariance: object,
-    depart_heading: float,
-    arrive_heading: float,
-    depart_heading_var: float = 0.0,
-    arrive_heading_var: float = 0.0,
-) -> tuple[gtsam.Pose2, np.ndarray]:
-    """The measured pose of the arrival node's frame in the departure node's frame.
-
-    Parameters
-    ----------
-    odometry
-        ``(dx, dy, dtheta)`` of the robot's arrival pose in the departure frame (metres,
-        radians), as ``Traversal.odometry``.
-    covariance
-        Its 3x3 covariance in additive coordinates of the departure frame
-        (``Traversal.covariance``).
-    depart_heading
-        Robot heading in the departure node's frame when it left (radians).
-    arrive_heading
-        Robot heading in the arrival (candidate) node's frame on arrival, e.g.
-        ``Alignment.heading`` (radians).
-    depart_heading_var, arrive_heading_var
-        Variances of those two headings (rad^2), e.g. from
-        :func:`~hsslam.associate.deterministic.heading_variance`; 0 for a node's first visit.
-
-    Returns
-    -------
-    z, R
-        ``z = Rot(depart_heading) * odometry * Rot(arrive_heading)^-1`` as a ``gtsam.Pose2``
-        and its 3x3 covariance in gtsam's local convention. A depart-heading error ``e`` gives
-        ``Rot(e) * z = z * Expmap(Ad_{z^-1} (0, 0, e))``; an arrive-heading error gives
-        ``z * Expmap((0, 0, -e))``. Both are treated as independent of the odometry.
-    """
-    odo = np.asarray(odometry, dtype=float).reshape(-1)
-    if odo.shape != (3,) or not np.all(np.isfinite(odo)):
-        raise AssociationError(f"odometry: expected finite (dx, dy, dtheta), got {odometry!r}")
-    for name, var in (
-        ("depart_heading_var", depart_heading_var),
-        ("arrive_heading_var", arrive_heading_var),
-    ):
-        if not (math.isfinite(var) and var >= 0.0):
-            raise AssociationError(f"{name}: must be finite and >= 0, got {var!r}")
-    o = gtsam.Pose2(*odo)
-    right = gtsam.Pose2(0.0, 0.0, -arrive_heading)
-    z = gtsam.Pose2(0.0, 0.0, depart_heading).compose(o).compose(right)
-    r = compose_right(additive_to_local(covariance, odo[2]), right)
-    e3 = np.array([0.0, 0.0, 1.0])
-    lever = np.asarray(z.inverse().AdjointMap(), dtype=float) @ e3
-    r = r + depart_heading_var * np.outer(lever, lever) + arrive_heading_var * np.outer(e3, e3)
-    return z, 0.5 * (r + r.T)
+__all__ = ["additive_to_local", "compose_right", "local_to_additive", "relative_measurement"]

@@ -18,11 +18,11 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from hsslam.associate.covariance import relative_measurement
 from hsslam.associate.records import Alignment
 from hsslam.backend import PoseGraph, mahalanobis_gate
 from hsslam.backend.gate import chi2_sf
 from hsslam.backend.records import GateResult
+from hsslam.geometry import relative_measurement
 
 #: ``odo(candidate_node, alignment) -> (d2, p_value)``, optionally with a third element, the
 #: log density of the innovation (see :func:`gaussian_log_likelihood`).
@@ -49,7 +49,7 @@ def odometry_gate(
         Measured pose of ``j``'s frame in ``i``'s frame (metres, radians).
     cov
         3x3 covariance of ``z`` in gtsam's local convention (see
-        :func:`hsslam.associate.covariance.relative_measurement`).
+        :func:`hsslam.geometry.relative_measurement`).
     joint
         The 6x6 joint marginal of ``(x_i, x_j)`` if already at hand (e.g. from
         :meth:`PoseGraph.joint_marginals` for all candidates at once); by default the graph
