@@ -3,6 +3,14 @@
 Every error that bad input can cause derives from :class:`HSSLAMError`; the command line
 turns one into a single line on stderr and a non-zero exit status. Messages name the file,
 the field and the offending value wherever there is one.
+
+Every public exception class of the package is defined here (and re-exported where it was
+first defined, e.g. ``hsslam.eval.SweepError``), so that the bottom import layer owns the
+whole tree and any layer can raise or catch any error without importing another layer. Only
+private control-flow exceptions that never leave their module stay there
+(``hsslam.backend.pose_graph._Indeterminate``, ``hsslam.logs.reader._Newer``). One exception
+to the rule for now: ``hsslam.slam.SLAMError`` moves here with the SLAM's rewrite into a
+package (``tests/test_layers.py`` lists it).
 """
 
 from __future__ import annotations
@@ -54,3 +62,8 @@ class ExploreError(HSSLAMError):
 
 class ConfigError(HSSLAMError):
     """An invalid configuration value or configuration file."""
+
+
+class SweepError(HSSLAMError):
+    """A sweep cannot run: a table of another sweep, an executor that is missing or
+    unreachable."""

@@ -25,13 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, get_type_hints
 
-from hsslam.errors import HSSLAMError
+from hsslam.errors import SweepError  # re-exported: its home is hsslam.errors
 from hsslam.eval.sweep_spec import RunSpec, sort_key
-
-
-class SweepError(HSSLAMError):
-    """A sweep cannot run: a table of another sweep, an executor that is missing or
-    unreachable."""
 
 
 @dataclass(frozen=True)
