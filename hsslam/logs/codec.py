@@ -122,60 +122,96 @@ def to_json(value: Any, hint: Any = Any, where: str = "value") -> Any:
             raise LogError(f"{where}: expected None, got {value!r}")
         return None
     if _is_union(hint):
-        args = typing.get_args(hint)
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arm in args:
-            if arm is type(None):
-                continue
-            try:
-                return to_json(value, arm, where)
-            except LogError as exc:
-                errors.append(str(exc))
-        raise LogError(f"{where}: {value!r} fits none of {hint}")
-    if hint is bool:
-        if not isinstance(value, bool | np.bool_):
-            raise LogError(f"{where}: expected bool, got {value!r}")
-        return bool(value)
-    if hint is int:
-        if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
-            raise LogError(f"{where}: expected int, got {value!r}")
-        return int(value)
-    if hint is float:
-        if isinstance(value, bool | np.bool_) or not isinstance(
-            value, int | float | np.integer | np.floating
-        ):
-            raise LogError(f"{where}: expected float, got {value!r}")
-        return encode_float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise LogError(f"{where}: expected str, got {value!r}")
-        return value
+        return _union_to_json(value, hint, where)
+    scalar = _SCALAR_TO_JSON.get(hint)
+    if scalar is not None:
+        return scalar(value, where)
+    return _generic_to_json(value, hint, where)
+
+
+def _union_to_json(value: Any, hint: Any, where: str) -> Any:
+    """``None`` if the union allows it, else the value as the first arm it fits."""
+    args = typing.get_args(hint)
+    if value is None and type(None) in args:
+        return None
+    for arm in args:
+        if arm is type(None):
+            continue
+        try:
+            return to_json(value, arm, where)
+        except LogError:
+            pass
+    raise LogError(f"{where}: {value!r} fits none of {hint}")
+
+
+def _bool_to_json(value: Any, where: str) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise LogError(f"{where}: expected bool, got {value!r}")
+    return bool(value)
+
+
+def _int_to_json(value: Any, where: str) -> int:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, int | np.integer):
+        raise LogError(f"{where}: expected int, got {value!r}")
+    return int(value)
+
+
+def _float_to_json(value: Any, where: str) -> float | str:
+    if isinstance(value, bool | np.bool_) or not isinstance(
+        value, int | float | np.integer | np.floating
+    ):
+        raise LogError(f"{where}: expected float, got {value!r}")
+    return encode_float(value)
+
+
+def _str_to_json(value: Any, where: str) -> str:
+    if not isinstance(value, str):
+        raise LogError(f"{where}: expected str, got {value!r}")
+    return value
+
+
+_SCALAR_TO_JSON: dict[Any, Any] = {
+    bool: _bool_to_json,
+    int: _int_to_json,
+    float: _float_to_json,
+    str: _str_to_json,
+}
+
+
+def _is_fixed_tuple(origin: Any, args: tuple[Any, ...]) -> bool:
+    """``tuple[X, Y]`` (one hint per item), as opposed to ``tuple[X, ...]`` and lists."""
+    return origin is tuple and not (len(args) == 2 and args[1] is Ellipsis)
+
+
+def _generic_to_json(value: Any, hint: Any, where: str) -> Any:
+    """``Literal[...]``, ``list``, ``tuple`` and ``dict`` hints."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is typing.Literal:
         if value not in args:
             raise LogError(f"{where}: {value!r} is not one of {list(args)}")
         return value
     if origin in (list, tuple):
-        if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
-            raise LogError(f"{where}: expected a sequence, got {type(value).__name__}")
-        items = list(value)
-        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
-            if len(items) != len(args):
-                raise LogError(f"{where}: expected {len(args)} items, got {len(items)}")
-            return [
-                to_json(v, h, f"{where}[{i}]")
-                for i, (v, h) in enumerate(zip(items, args, strict=True))
-            ]
-        item_hint = args[0] if args else Any
-        return [to_json(v, item_hint, f"{where}[{i}]") for i, v in enumerate(items)]
+        return _sequence_to_json(value, origin, args, where)
     if origin is dict:
         if not isinstance(value, dict):
             raise LogError(f"{where}: expected a dict, got {type(value).__name__}")
         value_hint = args[1] if args else Any
         return {str(k): to_json(v, value_hint, f"{where}.{k}") for k, v in value.items()}
     raise LogError(f"{where}: unsupported field type {hint!r} for a run log")
+
+
+def _sequence_to_json(value: Any, origin: Any, args: tuple[Any, ...], where: str) -> list:
+    if isinstance(value, str | bytes) or not hasattr(value, "__iter__"):
+        raise LogError(f"{where}: expected a sequence, got {type(value).__name__}")
+    items = list(value)
+    if _is_fixed_tuple(origin, args):
+        if len(items) != len(args):
+            raise LogError(f"{where}: expected {len(args)} items, got {len(items)}")
+        return [
+            to_json(v, h, f"{where}[{i}]") for i, (v, h) in enumerate(zip(items, args, strict=True))
+        ]
+    item_hint = args[0] if args else Any
+    return [to_json(v, item_hint, f"{where}[{i}]") for i, v in enumerate(items)]
 
 
 def free_to_json(value: Any, where: str = "value") -> Any:
@@ -271,55 +307,83 @@ def from_json(v: Any, hint: Any = Any, where: str = "value") -> Any:
             raise LogError(f"{where}: expected null, got {_type_name(v)}")
         return None
     if _is_union(hint):
-        args = typing.get_args(hint)
-        if v is None and type(None) in args:
-            return None
-        for arm in args:
-            if arm is type(None):
-                continue
-            try:
-                return from_json(v, arm, where)
-            except LogError:
-                pass
-        raise LogError(f"{where}: {_type_name(v)} {v!r:.40} fits none of {hint}")
-    if hint is bool:
-        if type(v) is not bool:
-            raise LogError(f"{where}: expected a boolean, got {_type_name(v)}")
-        return v
-    if hint is int:
-        if type(v) is not int:
-            raise LogError(f"{where}: expected an integer, got {_type_name(v)} {v!r:.40}")
-        return v
-    if hint is float:
-        return decode_float(v, where)
-    if hint is str:
-        if type(v) is not str:
-            raise LogError(f"{where}: expected a string, got {_type_name(v)}")
-        return v
+        return _union_from_json(v, hint, where)
+    scalar = _SCALAR_FROM_JSON.get(hint)
+    if scalar is not None:
+        return scalar(v, where)
+    return _generic_from_json(v, hint, where)
+
+
+def _union_from_json(v: Any, hint: Any, where: str) -> Any:
+    """``None`` for null if the union allows it, else the value as the first arm it fits."""
+    args = typing.get_args(hint)
+    if v is None and type(None) in args:
+        return None
+    for arm in args:
+        if arm is type(None):
+            continue
+        try:
+            return from_json(v, arm, where)
+        except LogError:
+            pass
+    raise LogError(f"{where}: {_type_name(v)} {v!r:.40} fits none of {hint}")
+
+
+def _bool_from_json(v: Any, where: str) -> bool:
+    if type(v) is not bool:
+        raise LogError(f"{where}: expected a boolean, got {_type_name(v)}")
+    return v
+
+
+def _int_from_json(v: Any, where: str) -> int:
+    if type(v) is not int:
+        raise LogError(f"{where}: expected an integer, got {_type_name(v)} {v!r:.40}")
+    return v
+
+
+def _str_from_json(v: Any, where: str) -> str:
+    if type(v) is not str:
+        raise LogError(f"{where}: expected a string, got {_type_name(v)}")
+    return v
+
+
+_SCALAR_FROM_JSON: dict[Any, Any] = {
+    bool: _bool_from_json,
+    int: _int_from_json,
+    float: decode_float,
+    str: _str_from_json,
+}
+
+
+def _generic_from_json(v: Any, hint: Any, where: str) -> Any:
+    """``Literal[...]``, ``list``, ``tuple`` and ``dict`` hints."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is typing.Literal:
         if v not in args:
             raise LogError(f"{where}: {v!r:.40} is not one of {list(args)}")
         return v
     if origin in (list, tuple):
-        if not isinstance(v, list):
-            raise LogError(f"{where}: expected a list, got {_type_name(v)}")
-        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
-            if len(v) != len(args):
-                raise LogError(f"{where}: expected {len(args)} items, got {len(v)}")
-            return tuple(
-                from_json(x, h, f"{where}[{i}]")
-                for i, (x, h) in enumerate(zip(v, args, strict=True))
-            )
-        item_hint = args[0] if args else Any
-        items = [from_json(x, item_hint, f"{where}[{i}]") for i, x in enumerate(v)]
-        return tuple(items) if origin is tuple else items
+        return _sequence_from_json(v, origin, args, where)
     if origin is dict:
         if not isinstance(v, dict):
             raise LogError(f"{where}: expected an object, got {_type_name(v)}")
         value_hint = args[1] if args else Any
         return {k: from_json(x, value_hint, f"{where}.{k}") for k, x in v.items()}
     raise LogError(f"{where}: unsupported field type {hint!r} for a run log")
+
+
+def _sequence_from_json(v: Any, origin: Any, args: tuple[Any, ...], where: str) -> list | tuple:
+    if not isinstance(v, list):
+        raise LogError(f"{where}: expected a list, got {_type_name(v)}")
+    if _is_fixed_tuple(origin, args):
+        if len(v) != len(args):
+            raise LogError(f"{where}: expected {len(args)} items, got {len(v)}")
+        return tuple(
+            from_json(x, h, f"{where}[{i}]") for i, (x, h) in enumerate(zip(v, args, strict=True))
+        )
+    item_hint = args[0] if args else Any
+    items = [from_json(x, item_hint, f"{where}[{i}]") for i, x in enumerate(v)]
+    return tuple(items) if origin is tuple else items
 
 
 def encode_fields(obj: Any, cls: type, where: str, exclude: frozenset[str] = frozenset()) -> dict:
@@ -384,7 +448,7 @@ def json_schema(
     if origin is typing.Literal:
         return {"enum": list(args)}
     if origin in (list, tuple):
-        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+        if _is_fixed_tuple(origin, args):
             return {
                 "type": "array",
                 "prefixItems": [json_schema(a, where) for a in args],
