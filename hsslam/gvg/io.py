@@ -98,6 +98,57 @@ def load_gvg_json(path: str | Path) -> GVG:
     return gvg_from_dict(data, str(path))
 
 
+def _add_node(graph: nx.MultiGraph, node: Any, where: str, source: str) -> None:
+    """Add the node of JSON object ``node`` (at ``where`` in ``source``) to ``graph``."""
+    _mapping(node, where, source)
+    nid = _integer(_get(node, "id", where, source), f"{where}.id", source)
+    if nid in graph:
+        raise GVGError(f"{source}: field '{where}.id' repeats node id {nid}")
+    kind = _get(node, "type", where, source)
+    if kind not in (t.value for t in NodeType):
+        raise GVGError(f"{source}: field '{where}.type' must be 'meet' or 'boundary', got {kind!r}")
+    clearance = _number(_get(node, "clearance", where, source), f"{where}.clearance", source)
+    xy = np.array(
+        [
+            _number(_get(node, "x", where, source), f"{where}.x", source),
+            _number(_get(node, "y", where, source), f"{where}.y", source),
+        ]
+    )
+    graph.add_node(nid, xy=xy, type=NodeType(kind), clearance=clearance)
+
+
+def _add_edge(
+    graph: nx.MultiGraph, edge: Any, where: str, source: str
+) -> tuple[tuple[int, int, int], float | None]:
+    """Add the edge of JSON object ``edge`` (at ``where`` in ``source``) to ``graph``; return
+    its ``(u, v, key)`` and its stated length (metres; ``None`` if the file gives none)."""
+    _mapping(edge, where, source)
+    u = _integer(_get(edge, "u", where, source), f"{where}.u", source)
+    v = _integer(_get(edge, "v", where, source), f"{where}.v", source)
+    for name, nid in (("u", u), ("v", v)):
+        if nid not in graph:
+            raise GVGError(f"{source}: field '{where}.{name}' names unknown node {nid}")
+    poly = _points(_get(edge, "polyline", where, source), f"{where}.polyline", source)
+    if "clearance" in edge:
+        clear = _floats(edge["clearance"], f"{where}.clearance", source)
+        if len(clear) != len(poly):
+            raise GVGError(
+                f"{source}: field '{where}.clearance' has {len(clear)} values for "
+                f"{len(poly)} polyline points"
+            )
+    else:
+        clear = np.zeros(len(poly))
+    if "key" in edge:
+        key = _integer(edge["key"], f"{where}.key", source)
+        if graph.has_edge(u, v, key):
+            raise GVGError(f"{source}: field '{where}.key' repeats edge ({u}, {v}, {key})")
+    else:
+        key = graph.new_edge_key(u, v)
+    graph.add_edge(u, v, key=key, polyline=poly, clearance=clear, start=u)
+    length = _number(edge["length"], f"{where}.length", source) if "length" in edge else None
+    return (u, v, key), length
+
+
 def gvg_from_dict(data: Any, source: str = "gvg") -> GVG:
     """Build a :class:`GVG` from the mapping of :func:`gvg_to_dict`; ``source`` names the
     origin in error messages."""
@@ -110,52 +161,12 @@ def gvg_from_dict(data: Any, source: str = "gvg") -> GVG:
         raise GVGError(f"{source}: field 'tangent_scale' must be > 0, got {tangent_scale!r}")
     graph = nx.MultiGraph()
     for k, node in enumerate(_list(data, "nodes", source)):
-        where = f"nodes[{k}]"
-        _mapping(node, where, source)
-        nid = _integer(_get(node, "id", where, source), f"{where}.id", source)
-        if nid in graph:
-            raise GVGError(f"{source}: field '{where}.id' repeats node id {nid}")
-        kind = _get(node, "type", where, source)
-        if kind not in (t.value for t in NodeType):
-            raise GVGError(
-                f"{source}: field '{where}.type' must be 'meet' or 'boundary', got {kind!r}"
-            )
-        clearance = _number(_get(node, "clearance", where, source), f"{where}.clearance", source)
-        xy = np.array(
-            [
-                _number(_get(node, "x", where, source), f"{where}.x", source),
-                _number(_get(node, "y", where, source), f"{where}.y", source),
-            ]
-        )
-        graph.add_node(nid, xy=xy, type=NodeType(kind), clearance=clearance)
+        _add_node(graph, node, f"nodes[{k}]", source)
     stated: dict[tuple[int, int, int], float] = {}
     for k, edge in enumerate(_list(data, "edges", source)):
-        where = f"edges[{k}]"
-        _mapping(edge, where, source)
-        u = _integer(_get(edge, "u", where, source), f"{where}.u", source)
-        v = _integer(_get(edge, "v", where, source), f"{where}.v", source)
-        for name, nid in (("u", u), ("v", v)):
-            if nid not in graph:
-                raise GVGError(f"{source}: field '{where}.{name}' names unknown node {nid}")
-        poly = _points(_get(edge, "polyline", where, source), f"{where}.polyline", source)
-        if "clearance" in edge:
-            clear = _floats(edge["clearance"], f"{where}.clearance", source)
-            if len(clear) != len(poly):
-                raise GVGError(
-                    f"{source}: field '{where}.clearance' has {len(clear)} values for "
-                    f"{len(poly)} polyline points"
-                )
-        else:
-            clear = np.zeros(len(poly))
-        if "key" in edge:
-            key = _integer(edge["key"], f"{where}.key", source)
-            if graph.has_edge(u, v, key):
-                raise GVGError(f"{source}: field '{where}.key' repeats edge ({u}, {v}, {key})")
-        else:
-            key = graph.new_edge_key(u, v)
-        graph.add_edge(u, v, key=key, polyline=poly, clearance=clear, start=u)
-        if "length" in edge:
-            stated[(u, v, key)] = _number(edge["length"], f"{where}.length", source)
+        key, length = _add_edge(graph, edge, f"edges[{k}]", source)
+        if length is not None:
+            stated[key] = length
     gvg = GVG(graph, tangent_scale=tangent_scale)
     _check_derived(gvg, data["nodes"], stated, source)
     return gvg
