@@ -52,6 +52,49 @@ def _probability(name: str, value: float) -> float:
     return float(value)
 
 
+def _deterministic_layer(
+    obs: Observation, cands: list[Candidate], angle_tol: float
+) -> list[Hypothesis]:
+    """Every (candidate, alignment) the deterministic test keeps, odometry fields NaN."""
+    if not cands:
+        return []
+    # All candidates' cyclic shifts in one numpy evaluation (same alignments, same order, as
+    # deterministic_alignments per candidate).
+    per_candidate = alignments_per_candidate(
+        obs, [(c.signature, c.entry_slots) for c in cands], angle_tol
+    )
+    return [
+        Hypothesis(cand.node, alignment, math.nan, math.nan)
+        for cand, alignments in zip(cands, per_candidate, strict=True)
+        for alignment in alignments
+    ]
+
+
+def _odometry_layer(
+    det: list[Hypothesis], cands: list[Candidate], odometry: OdometryTest, gamma_o: float
+) -> tuple[list[tuple[Hypothesis, Candidate]], list[tuple[Hypothesis, Candidate]]]:
+    """Odometry-test every hypothesis of ``det``: those with ``p > gamma_o`` (in order), and
+    those rejected with ``d2 > FAR_D2`` (the far ones, for the far scan tests)."""
+    # An odometry test may fetch what it needs for all hypotheses at once (one joint-marginal
+    # query for every candidate node, see PoseGraph.joint_marginals) when it offers `prefetch`.
+    prefetch = getattr(odometry, "prefetch", None)
+    if prefetch is not None and det:
+        prefetch(sorted({h.node for h in det}))
+    odo: list[tuple[Hypothesis, Candidate]] = []
+    far: list[tuple[Hypothesis, Candidate]] = []
+    by_node = {c.node: c for c in cands}
+    for hyp in det:
+        result = odometry(hyp.node, hyp.alignment)
+        d2, p = float(result[0]), float(result[1])
+        loglik = float(result[2]) if len(result) > 2 else math.nan
+        tested = Hypothesis(hyp.node, hyp.alignment, d2, p, math.nan, loglik)
+        if p > gamma_o:
+            odo.append((tested, by_node[hyp.node]))
+        elif d2 > FAR_D2:
+            far.append((tested, by_node[hyp.node]))
+    return odo, far
+
+
 def mlda(
     obs: Observation,
     candidates: Iterable[Candidate],
@@ -112,34 +155,8 @@ def mlda(
     nodes = [c.node for c in cands]
     if len(set(nodes)) != len(nodes):
         raise AssociationError(f"candidates: node ids must be distinct, got {nodes}")
-    det: list[Hypothesis] = []
-    # All candidates' cyclic shifts in one numpy evaluation (same alignments, same order, as
-    # deterministic_alignments per candidate).
-    per_candidate = (
-        alignments_per_candidate(obs, [(c.signature, c.entry_slots) for c in cands], angle_tol)
-        if cands
-        else []
-    )
-    for cand, alignments in zip(cands, per_candidate, strict=True):
-        for alignment in alignments:
-            det.append(Hypothesis(cand.node, alignment, math.nan, math.nan))
-    # An odometry test may fetch what it needs for all hypotheses at once (one joint-marginal
-    # query for every candidate node, see PoseGraph.joint_marginals) when it offers `prefetch`.
-    prefetch = getattr(odometry, "prefetch", None)
-    if prefetch is not None and det:
-        prefetch(sorted({h.node for h in det}))
-    odo: list[tuple[Hypothesis, Candidate]] = []
-    far: list[tuple[Hypothesis, Candidate]] = []
-    by_node = {c.node: c for c in cands}
-    for hyp in det:
-        result = odometry(hyp.node, hyp.alignment)
-        d2, p = float(result[0]), float(result[1])
-        loglik = float(result[2]) if len(result) > 2 else math.nan
-        tested = Hypothesis(hyp.node, hyp.alignment, d2, p, math.nan, loglik)
-        if p > gamma_o:
-            odo.append((tested, by_node[hyp.node]))
-        elif d2 > FAR_D2:
-            far.append((tested, by_node[hyp.node]))
+    det = _deterministic_layer(obs, cands, angle_tol)
+    odo, far = _odometry_layer(det, cands, odometry, gamma_o)
 
     def scan_p(hyp: Hypothesis, cand: Candidate) -> float:
         return scan_probability(
