@@ -19,11 +19,11 @@ from typing import Protocol
 import gtsam
 import numpy as np
 
-from hsslam.associate.covariance import relative_measurement
 from hsslam.associate.records import Alignment
 from hsslam.backend import PoseGraph, mahalanobis_gate
 from hsslam.backend.gate import chi2_sf
 from hsslam.backend.records import GateResult
+from hsslam.geometry import relative_measurement
 
 
 class OdometryTest(Protocol):
@@ -56,7 +56,7 @@ def odometry_gate(
         Measured pose of ``j``'s frame in ``i``'s frame (metres, radians).
     cov
         3x3 covariance of ``z`` in gtsam's local convention (see
-        :func:`hsslam.associate.covariance.relative_measurement`).
+        :func:`hsslam.geometry.relative_measurement`).
     joint
         The 6x6 joint marginal of ``(x_i, x_j)`` if already at hand (e.g. from
         :meth:`PoseGraph.joint_marginals` for all candidates at once); by default the graph
