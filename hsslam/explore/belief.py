@@ -301,23 +301,39 @@ class MapBelief:
         _, prev, hit = self._dijkstra(a, self._open.__contains__)
         return None if hit is None else self._moves_to(hit, prev)
 
-    def open_nodes_near(self, a: int, slack: float = 1.0) -> dict[int, float]:
+    def open_nodes_near(
+        self, a: int, slack: float = 1.0, tolerance: float = 0.0
+    ) -> dict[int, float]:
         """The open nodes whose known path length from ``a`` is at most ``slack`` times that
-        of the closest one, with their path lengths (metres); empty when none is reachable.
+        of the closest one plus ``tolerance``, with their path lengths (metres); empty when
+        none is reachable.
 
         Parameters
         ----------
         slack
-            >= 1; 1 gives the closest open node(s) only.
+            >= 1; 1 with ``tolerance`` 0 gives the closest open node(s) only.
+        tolerance
+            >= 0 metres added to the bound: path lengths that equal the closest one's within
+            ``tolerance`` count as ties.
         """
         if not (math.isfinite(slack) and slack >= 1.0):
             raise ExploreError(f"belief: slack must be a finite number >= 1, got {slack!r}")
+        if not (math.isfinite(tolerance) and tolerance >= 0.0):
+            raise ExploreError(
+                f"belief: tolerance must be a finite number >= 0 metres, got {tolerance!r}"
+            )
         dist, _, hit = self._dijkstra(a, self._open.__contains__)
         if hit is None:
             return {}
-        bound = slack * dist[hit] + 1e-9 * (1.0 + dist[hit])
+        bound = slack * dist[hit] + tolerance + 1e-9 * (1.0 + dist[hit])
         dist, _, _ = self._dijkstra(a, lambda n: False, bound=bound)
         return {n: d for n, d in dist.items() if n in self._open}
+
+    def median_edge_length(self) -> float | None:
+        """The median odometric length (metres) of the known edges, or None when none is
+        known: the scale of one step of the map, e.g. for telling tied path lengths apart."""
+        lengths = [e.length for e in self.edges()]
+        return float(np.median(lengths)) if lengths else None
 
     # --- internals --------------------------------------------------------------------------
     def _dijkstra(
