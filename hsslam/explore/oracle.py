@@ -16,6 +16,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
+import numpy as np
+
 from hsslam.explore.belief import ExploreError, MapBelief
 from hsslam.explore.strategies import Strategy, make_strategy
 from hsslam.gvg.graph import GVG
@@ -76,6 +78,8 @@ def explore_oracle(
     start_node: int = 0,
     *,
     max_moves: int | None = None,
+    length_noise: float = 0.0,
+    seed: int | np.random.Generator | None = 0,
 ) -> OracleResult:
     """Explore ``gvg`` with ``strategy`` under perfect data association.
 
@@ -90,10 +94,23 @@ def explore_oracle(
     max_moves
         Safety bound on the number of moves (default: generous for any correct strategy);
         exceeding it raises :class:`ExploreError`.
+    length_noise
+        Relative standard deviation (>= 0, below 0.2) of the belief's edge lengths against
+        the true ones: one factor ``1 + length_noise * N(0, 1)`` per GVG edge, in edge order.
+    seed
+        Seed or generator of those draws.
     """
     strat = make_strategy(strategy) if isinstance(strategy, str) else strategy
     gvg.node(start_node)  # validates the id
     n_edges = len(gvg.edges)
+    if not (isinstance(length_noise, int | float) and 0.0 <= length_noise < 0.2):
+        raise ExploreError(f"oracle: length_noise must be in [0, 0.2), got {length_noise!r}")
+    # Below 0.2 a factor is negative only past 5 sigma; the clip keeps every length > 0.
+    draws = np.random.default_rng(seed).standard_normal(n_edges)
+    factor = {
+        (e.u, e.v, e.key): max(1.0 + length_noise * z, 0.01)
+        for e, z in zip(gvg.edges, draws, strict=True)
+    }
     limit = max_moves if max_moves is not None else 4 * n_edges + 2 * len(gvg) ** 2 + 10
 
     belief = MapBelief()
@@ -126,7 +143,7 @@ def explore_oracle(
         if known is None:
             is_new = arrival.node not in to_map
             nxt = map_node(arrival.node) if is_new else to_map[arrival.node]
-            belief.link(at, slot, nxt, arrival.index, length)
+            belief.link(at, slot, nxt, arrival.index, length * factor[arrival.edge])
             if is_new:
                 open_after_new.append(belief.n_open())
         else:
