@@ -19,10 +19,12 @@ from hsslam.errors import ConfigError
 
 class Strategy(StrEnum):
     """Exploration strategy (see :mod:`hsslam.explore.strategies`): breadth-first per node
-    (the paper's RNNA, or its compact-frontier variant) or depth-first (classical stack
-    backtracking, or to the nearest open node)."""
+    (RNNA with path lengths tied within a quarter of the median edge and ties to the oldest
+    open node; the paper's literal closest-open-node rule; or the slack-1.5 variant) or
+    depth-first (classical stack backtracking, or to the nearest open node)."""
 
     RNNA = "rnna"
+    RNNA_PAPER = "rnna_paper"
     RNNA_COMPACT = "rnna_compact"
     DFS = "dfs"
     DFS_NEAREST = "dfs_nearest"

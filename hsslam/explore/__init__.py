@@ -1,8 +1,9 @@
 """Exploration over the SLAM's map belief: the belief itself, RNNA and DFS, and an oracle run.
 
 - :class:`MapBelief`: the topological map (nodes, CCW slots, links, open nodes, planning).
-- :class:`RNNA` (and :class:`RNNACompact`), :class:`DFS` (and :class:`DFSNearest`) behind the :class:`Strategy`
-  protocol, by name through :data:`STRATEGIES` / :func:`make_strategy`.
+- :class:`RNNA` (and :class:`RNNAPaper`, :class:`RNNACompact`), :class:`DFS` (and
+  :class:`DFSNearest`) behind the :class:`Strategy` protocol, by name through
+  :data:`STRATEGIES` / :func:`make_strategy`.
 - :func:`explore_oracle`: a strategy run with perfect data association from a GVG.
 """
 
@@ -14,6 +15,7 @@ from hsslam.explore.strategies import (
     STRATEGIES,
     DFSNearest,
     RNNACompact,
+    RNNAPaper,
     Strategy,
     make_strategy,
 )
@@ -28,6 +30,7 @@ __all__ = [
     "MapBelief",
     "OracleResult",
     "RNNACompact",
+    "RNNAPaper",
     "SlotLink",
     "Strategy",
     "explore_oracle",
