@@ -18,6 +18,7 @@ from hsslam.explore import (
     STRATEGIES,
     ExploreError,
     MapBelief,
+    RNNAPaper,
     explore_oracle,
     make_strategy,
 )
@@ -271,9 +272,42 @@ def test_open_nodes_near_and_the_slack_rule():
     b.unlink(hub, 2)
     b.link(hub, 0, spokes[2], 0, 10.0)
     b.link(hub, 2, spokes[0], 0, 16.0)
-    assert RNNA().next_move(b, hub, None) == 0  # the paper's rule: nearest (node 3)
-    assert RNNA(slack=1.25).next_move(b, hub, None) == 1  # oldest within 12.5 m: node 2
-    assert RNNA(slack=1.6).next_move(b, hub, None) == 2  # oldest within 16 m: node 1
+    assert RNNAPaper().next_move(b, hub, None) == 0  # the paper's rule: nearest (node 3)
+    assert RNNA(slack=1.25, tie_tolerance=0).next_move(b, hub, None) == 1  # within 12.5 m: 2
+    assert RNNA(slack=1.6, tie_tolerance=0).next_move(b, hub, None) == 2  # within 16 m: 1
+    assert b.open_nodes_near(hub, 1.0, 2.0) == {3: 10.0, 2: 12.0}
+    with pytest.raises(ExploreError, match="tolerance"):
+        b.open_nodes_near(hub, 1.0, -1.0)
+
+
+def spokes_belief(lengths: tuple[float, ...]) -> tuple[MapBelief, int]:
+    """A closed hub (id 0) whose slot ``i`` leads through ``lengths[i]`` metres to the open
+    node ``i + 1`` (ids = age: node 1 is the oldest)."""
+    b = MapBelief()
+    hub = quad(b, len(lengths))
+    for slot, length in enumerate(lengths):
+        b.link(hub, slot, quad(b, 2), 0, length)
+    return b, hub
+
+
+def test_tie_within_tolerance_goes_to_the_oldest_open_node():
+    # Node 1 (oldest) at 10 m, node 2 at 9 m: the median edge is 9.5 m, the tolerance
+    # 0.25 * 9.5 = 2.375 m > 1 m, so the two tie and the older one wins; the literal rule
+    # takes the closer.
+    b, hub = spokes_belief((10.0, 9.0))
+    assert b.median_edge_length() == pytest.approx(9.5)
+    assert RNNA().next_move(b, hub, None) == 0
+    assert RNNAPaper().next_move(b, hub, None) == 1
+
+
+def test_outside_the_tolerance_the_closer_open_node_wins():
+    # Node 1 at 10 m, node 2 at 6 m: median 8 m, tolerance 2 m < 4 m: the closer (2) wins.
+    b, hub = spokes_belief((10.0, 6.0))
+    assert RNNA().next_move(b, hub, None) == 1
+    assert RNNAPaper().next_move(b, hub, None) == 1
+    # Just inside: 10 m against 7.9 m, median 8.95 m, tolerance 2.2375 m > 2.1 m.
+    b, hub = spokes_belief((10.0, 7.9))
+    assert RNNA().next_move(b, hub, None) == 0
 
 
 @settings(max_examples=60, deadline=None)
@@ -316,10 +350,14 @@ def test_random_link_unlink_merge_keep_invariants(data):
 def test_registry_and_unknown_names():
     assert isinstance(make_strategy("rnna"), RNNA)
     assert isinstance(make_strategy("dfs"), DFS)
-    assert sorted(STRATEGIES) == ["dfs", "dfs_nearest", "rnna", "rnna_compact"]
+    assert sorted(STRATEGIES) == ["dfs", "dfs_nearest", "rnna", "rnna_compact", "rnna_paper"]
     assert make_strategy("rnna_compact").slack == 1.5
+    assert (make_strategy("rnna").slack, make_strategy("rnna").tie_tolerance) == (1.0, 0.25)
+    assert make_strategy("rnna_paper").tie_tolerance == 0.0
     with pytest.raises(ExploreError, match="slack"):
         RNNA(slack=0.5)
+    with pytest.raises(ExploreError, match="tie_tolerance"):
+        RNNA(tie_tolerance=-0.1)
     with pytest.raises(ExploreError, match="unknown strategy 'bfs'"):
         make_strategy("bfs")
     with pytest.raises(ExploreError, match="backtrack"):
@@ -467,17 +505,87 @@ def test_random_multigraphs_are_fully_mapped(case):
 
 def test_lattice_240_rnna_keeps_fewer_open_nodes_than_dfs():
     # The synthetic stand-in for the default HSE: a 15 x 16 street lattice, 240 nodes,
-    # 250 m blocks. Measured: RNNA 16 open nodes at most, 284.0 km; DFS 31, 164.5 km.
+    # 250 m blocks. Measured: RNNA 16 open nodes at most, 284.0 km; DFS 31, 164.5 km. With
+    # exact lengths the paper's rule ties exactly too and does the same.
     gvg = lattice_gvg(15, 16)
     rnna, dfs = explore_oracle(gvg, "rnna"), explore_oracle(gvg, "dfs")
-    assert rnna.map_equal and dfs.map_equal
-    assert rnna.max_open == 16
+    paper = explore_oracle(gvg, "rnna_paper")
+    assert rnna.map_equal and dfs.map_equal and paper.map_equal
+    assert rnna.max_open == paper.max_open == 16
+    assert paper.travel_km == pytest.approx(rnna.travel_km, abs=1e-6)
     assert dfs.max_open == 31
     assert rnna.travel_km == pytest.approx(284.0, abs=1e-6)
     assert dfs.travel_km == pytest.approx(164.5, abs=1e-6)
     total_km = sum(e.length for e in gvg.edges) / 1000
     assert total_km == pytest.approx(112.25, abs=1e-9)
     assert rnna.travel_km >= 2 * total_km  # every edge at least out and back
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_noisy_lattice_rnna_keeps_the_frontier_at_the_lattice_width(seed):
+    # An 8 x 9 lattice of 100 m blocks whose belief lengths carry 2 % odometric noise: no two
+    # path lengths tie exactly. Measured: the tolerant rule keeps 9 open nodes (the width)
+    # on every seed, as with exact lengths; the literal rule 17, 21, 24, 18.
+    gvg = lattice_gvg(8, 9, 100.0)
+    rnna = explore_oracle(gvg, "rnna", length_noise=0.02, seed=seed)
+    paper = explore_oracle(gvg, "rnna_paper", length_noise=0.02, seed=seed)
+    assert rnna.map_equal and paper.map_equal
+    assert rnna.max_open == 9
+    assert paper.max_open == (17, 21, 24, 18)[seed]
+    # The same route as with exact lengths on every seed, and the travel is the true length.
+    exact = explore_oracle(gvg, "rnna")
+    assert exact.max_open == 9
+    assert rnna.traversals == exact.traversals
+    assert rnna.travel_km == exact.travel_km == pytest.approx(32.4, abs=1e-6)
+
+
+@st.composite
+def beliefs_with_a_closed_node(draw):
+    """A connected belief (spanning tree plus extra edges, lengths 1-100 m) whose node 0 is
+    closed and where some other node is open."""
+    n = draw(st.integers(2, 10))
+    pairs = [(draw(st.integers(0, v - 1)), v) for v in range(1, n)]
+    pairs += draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(1, n - 1)), max_size=8))
+    lengths = draw(st.lists(st.floats(1.0, 100.0), min_size=len(pairs), max_size=len(pairs)))
+    spare = [0, *draw(st.lists(st.integers(0, 2), min_size=n - 1, max_size=n - 1))]
+    if not any(spare):
+        spare[-1] = 1
+    degree = [spare[v] for v in range(n)]
+    for a, c in pairs:
+        degree[a] += 1
+        degree[c] += 1
+    b = MapBelief()
+    for v in range(n):
+        quad(b, degree[v])
+    used = [0] * n
+    for (a, c), length in zip(pairs, lengths, strict=True):
+        sa = used[a]
+        used[a] += 1
+        sc = used[c]
+        used[c] += 1
+        b.link(a, sa, c, sc, length)
+    return b
+
+
+@settings(max_examples=100, deadline=None)
+@given(beliefs_with_a_closed_node())
+def test_rnna_target_is_within_the_tolerance_of_the_closest(b):
+    # RNNA's target is the far end of the path it plans from the closed node 0 (the robot
+    # would stop at an open node on the way, so the plan itself is read).
+    assert not b.is_open(0) and b.n_open() > 0
+    dist = {m: b.shortest_path_length(0, m) for m in b.open_nodes()}
+    tol = 0.25 * b.median_edge_length()
+    rnna = RNNA()
+    first = rnna.next_move(b, 0, None)
+    at = 0
+    for node, slot in [(0, first), *rnna._planner.plan]:
+        assert node == at
+        at = b.neighbour(at, slot)[0]
+    closest = min(dist.values())
+    assert dist[at] <= closest + tol + 1e-9
+    assert at == min(m for m, d in dist.items() if d <= closest + tol + 1e-9)  # the oldest
+    paper = RNNAPaper()
+    assert b.neighbour(0, paper.next_move(b, 0, None)) is not None
 
 
 @pytest.mark.slow
