@@ -592,19 +592,30 @@ def test_rnna_target_is_within_the_tolerance_of_the_closest(b):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_default_hse_oracle(seed):
     # The default world (3.7 km, ~240 nodes) through the real GVG extractor. The paper's
-    # rule ("rnna") maps it but keeps about as many open nodes as DFS (28-46 against 31-40
-    # over seeds 0-9 when measured); the compact variant keeps fewer than DFS on each seed.
+    # literal rule maps it but keeps about as many open nodes as DFS, and more once the
+    # lengths are noisy; the tolerant rule ("rnna") keeps fewer than both, the same with
+    # or without 2 % length noise. Measured (seeds 0, 1, 2): rnna 27, 21, 21; rnna_paper
+    # 42, 43, 31 (53, 50, 56 with noise); dfs 39, 31, 35.
     from hsslam.gvg import extract_gvg
     from hsslam.world.hse import hse
 
     gvg = extract_gvg(hse(seed=seed))
     assert gvg.is_connected()
-    runs = {name: explore_oracle(gvg, name) for name in ("rnna", "rnna_compact", "dfs")}
+    names = ("rnna", "rnna_paper", "rnna_compact", "dfs")
+    runs = {name: explore_oracle(gvg, name) for name in names}
     for r in runs.values():
         assert r.map_equal
         assert r.mapped_nodes == len(gvg)
     total_km = sum(e.length for e in gvg.edges) / 1000
-    for name in ("rnna", "rnna_compact"):
+    for name in ("rnna", "rnna_paper", "rnna_compact"):
         assert runs[name].travel_km >= 2 * total_km - 1e-9  # out and back on every edge
     assert runs["dfs"].travel_km < runs["rnna"].travel_km
+    assert runs["rnna"].max_open == (27, 21, 21)[seed]
+    assert runs["rnna_paper"].max_open == (42, 43, 31)[seed]
+    assert runs["rnna"].max_open < min(runs["dfs"].max_open, runs["rnna_paper"].max_open)
     assert runs["rnna_compact"].max_open < runs["dfs"].max_open
+    noisy = explore_oracle(gvg, "rnna", length_noise=0.02, seed=0)
+    assert noisy.max_open == runs["rnna"].max_open
+    assert noisy.travel_km == pytest.approx(runs["rnna"].travel_km, abs=0.01)
+    noisy_paper = explore_oracle(gvg, "rnna_paper", length_noise=0.02, seed=0)
+    assert noisy_paper.max_open == (53, 50, 56)[seed]
