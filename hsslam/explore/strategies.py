@@ -26,8 +26,8 @@ Choices made here (deterministic throughout; no random draws):
   10-edge paths, against 65 m), and below half the smallest real difference between two
   routes through a street grid (one short block, 80-145 m on the default world), so it
   merges only lengths that are the same up to noise. With it the choice is the same at 0,
-  2 and 5 % noise (default world seeds 0-2: 27, 21, 21 open nodes, same travel as the
-  paper's rule; the lattice: 16). Larger tolerances (0.5-2 edges) merge genuinely different
+  2 and 5 % noise (default world seeds 0-2: 27, 21, 21 open nodes, travel within 3 % of
+  the paper's rule's; the lattice: 16). Larger tolerances (0.5-2 edges) merge genuinely different
   distances and gave erratic figures (18-40); a pure breadth-first order (oldest open
   node, whatever its distance) gives 22, 19, 19 at 1.5 times the travel.
 - **RNNA** always comes back through an edge it has just explored, even when the arrival was
@@ -212,8 +212,8 @@ class RNNACompact(RNNA):
 
     The first fix of the snaking frontier: a relative bound merges the ties of a neighbour
     step (one edge against 1.5) but also, far from the robot, whole edges of difference, and
-    it is no looser near the robot where the noise is small. On the default world it gives
-    the same figures as :class:`RNNA` on seeds 0 and 2 (27, 21 open nodes) and 21-26 on
+    it is no looser near the robot where the noise is small. On the default world it keeps
+    as many open nodes as :class:`RNNA` on seeds 0 and 2 (27, 21) and 21-26 on
     seed 1 depending on the noise; kept for comparison.
     """
 
