@@ -64,6 +64,10 @@ class ConfigError(HSSLAMError):
     """An invalid configuration value or configuration file."""
 
 
+class SLAMError(HSSLAMError):
+    """The record stream cannot be interpreted (e.g. a traversal before the start)."""
+
+
 class SweepError(HSSLAMError):
     """A sweep cannot run: a table of another sweep, an executor that is missing or
     unreachable."""

@@ -73,14 +73,12 @@ SLAM = "hsslam.slam"
 HARNESS = frozenset({"hsslam.pipeline", "hsslam.eval", "hsslam.plot"})
 CLI = frozenset({"hsslam.cli", "hsslam.__main__"})
 
-#: Violations on main today that the SLAM's rewrite removes; empty this set then. The test
+#: Violations tolerated for now (none: the SLAM's rewrite removed the last one). The test
 #: fails both when a new violation appears and when one of these disappears.
-KNOWN_VIOLATIONS_TO_REMOVE: frozenset[tuple[str, str]] = frozenset(
-    {("hsslam.slam", "hsslam.eval.metrics")}  # slam.py takes Arrival from the metrics
-)
+KNOWN_VIOLATIONS_TO_REMOVE: frozenset[tuple[str, str]] = frozenset()
 
-#: Exception classes still defined outside hsslam.errors; empty with the SLAM's rewrite.
-KNOWN_ERRORS_OUTSIDE: frozenset[tuple[str, str]] = frozenset({("hsslam.slam", "SLAMError")})
+#: Exception classes still defined outside hsslam.errors (none).
+KNOWN_ERRORS_OUTSIDE: frozenset[tuple[str, str]] = frozenset()
 
 
 @dataclass(frozen=True, order=True)

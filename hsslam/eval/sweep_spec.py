@@ -154,16 +154,7 @@ class SweepSpec:
     overrides: tuple[Mapping[str, Any], ...] = ({},)
 
     def __post_init__(self) -> None:
-        for s in self.strategies:
-            parse_strategies(s)
-        for u in self.uncertainties:
-            if not (math.isfinite(u) and u >= 0):
-                raise ConfigError(f"sweep: uncertainty must be a finite number >= 0, got {u!r}")
-        for ed, eb in self.systematics:
-            if not (math.isfinite(ed) and math.isfinite(eb) and ed > 0 and eb > 0):
-                raise ConfigError(
-                    f"sweep: systematic error must be two positive numbers, got {(ed, eb)}"
-                )
+        self._check_axes()
         for name, value, allowed in (
             ("--blocks", self.blocks, BLOCKS),
             ("--layout", self.layout, LAYOUTS),
@@ -174,12 +165,25 @@ class SweepSpec:
             raise ConfigError(f"sweep: seeds must be >= 1, got {self.seeds}")
         if self.root_seed < 0:
             raise ConfigError(f"sweep: root seed must be >= 0, got {self.root_seed}")
-        if not self.strategies or not self.uncertainties or not self.systematics:
-            raise ConfigError("sweep: the grid is empty (no strategy, uncertainty or systematic)")
         for o in self.overrides:
             if "strategy" in o:
                 raise ConfigError("sweep: overrides may not set 'strategy' (it is a grid axis)")
             self.config.with_overrides(**o)  # validates the field names and values
+
+    def _check_axes(self) -> None:
+        """The grid axes: strategies, uncertainties and systematic errors, none empty."""
+        if not self.strategies or not self.uncertainties or not self.systematics:
+            raise ConfigError("sweep: the grid is empty (no strategy, uncertainty or systematic)")
+        for s in self.strategies:
+            parse_strategies(s)
+        for u in self.uncertainties:
+            if not (math.isfinite(u) and u >= 0):
+                raise ConfigError(f"sweep: uncertainty must be a finite number >= 0, got {u!r}")
+        for ed, eb in self.systematics:
+            if not (math.isfinite(ed) and math.isfinite(eb) and ed > 0 and eb > 0):
+                raise ConfigError(
+                    f"sweep: systematic error must be two positive numbers, got {(ed, eb)}"
+                )
 
     def world(self) -> dict[str, Any]:
         """The world of every run, as recorded next to the table."""

@@ -29,9 +29,9 @@ from hsslam.associate import Decision
 from hsslam.associate.novelty import NewPlaceModel
 from hsslam.backend import PoseGraphConfig
 from hsslam.config import SLAMConfig
-from hsslam.eval.metrics import Arrival
 from hsslam.explore import make_strategy
 from hsslam.odometry import OdometryModel
+from hsslam.records import Arrival
 from hsslam.robot.records import Observation, Traversal
 from hsslam.slam.association import Association
 from hsslam.slam.calibration import CalibrationSchedule

@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 
 from hsslam.associate import Decision, NodeSignature
 from hsslam.backend import PoseGraph, PoseGraphConfig
-from hsslam.eval.metrics import Arrival
 from hsslam.explore import MapBelief
 from hsslam.explore.strategies import Strategy
+from hsslam.records import Arrival
 from hsslam.slam.records import FactorEntry, Visit
 
 

@@ -7,11 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hsslam.errors import HSSLAMError
-
-
-class SLAMError(HSSLAMError):
-    """The record stream cannot be interpreted (e.g. a traversal before the start)."""
+from hsslam.errors import SLAMError
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hsslam.eval.metrics import Arrival
 from hsslam.odometry import OdometryModel
+from hsslam.records import Arrival
 from hsslam.slam.records import Calibration
 from hsslam.slam.tracker import HypothesisStats
 

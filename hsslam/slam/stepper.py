@@ -23,7 +23,7 @@ import numpy as np
 from hsslam.associate import Alignment, Decision
 from hsslam.associate.odometry import gaussian_log_likelihood
 from hsslam.config import SLAMConfig
-from hsslam.eval.metrics import Arrival
+from hsslam.records import Arrival
 from hsslam.robot.records import Traversal
 from hsslam.slam.association import Association, Interpretation
 from hsslam.slam.frontend import ArrivalFrontend
