@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.distance import pdist
 
@@ -139,6 +139,8 @@ def _rotated_plus(theta: float, width: float, resolution: float) -> OccupancyGri
 
 @settings(max_examples=20, deadline=None)
 @given(theta=st.floats(0.0, np.pi / 2), width=st.floats(2.5, 5.0))
+# corner bisectors at an arm's end that the distinctness test keeps (staircase walls)
+@example(theta=1.046759561861823, width=2.7890625)
 def test_oblique_plus_property_centre_and_four_directions(theta: float, width: float) -> None:
     # staircase walls at any angle: still one crossing at the origin, arms along theta + k pi/2
     gvg = extract_gvg(_rotated_plus(theta, width, 0.1))

@@ -8,7 +8,8 @@ may itself be a spur. All lengths and clearances are in cells here.
   obstacles (the ripples of a rough wall and the bisectors of concave corners go).
 - :func:`remove_spurs`: a dead end that reaches beyond its meet node's clearance circle by
   less than ``min_branch`` or ``spur_ratio`` times its own end clearance goes, shortest
-  first; so does a lone segment shorter than ``min_branch``.
+  first, and so does one whose tip lies within a corner bisector's span of its meet node
+  (:data:`CORNER_SPAN`); so does a lone segment shorter than ``min_branch``.
 - :func:`dissolve_degree2`: a node with exactly two edge ends is not a node; its edges merge.
 - :func:`contract_short`: two meet nodes joined by an edge shorter than ``merge_ratio`` times
   the smaller of their clearances are one junction (a thinned crossing splits into two forks).
@@ -27,6 +28,14 @@ from hsslam.gvg.pixelgraph import PixelGraph
 #: 0.21 w (= 0.30 clearances) from the centre, that of a T junction up to 0.09 w (0.14
 #: clearances) from its meet point.
 JUNCTION_CORE: float = 0.5
+
+#: A dead end whose tip lies closer to its meet node than this many times the node's
+#: clearance is at most the bisector of a concave corner (a right-angled one, from a node of
+#: clearance c, runs sqrt(2) c to the corner and its kept part, down to ``min_clearance``,
+#: stops short of it), whatever the distinctness test says of it: on staircase walls (walls
+#: oblique to the grid) the separation angle along a corner bisector is noisy and may stay
+#: above ``min_angle`` all the way.
+CORNER_SPAN: float = float(np.sqrt(2.0))
 
 
 def trim_ends(g: PixelGraph, distinct: np.ndarray, run: int = 3) -> bool:
@@ -93,7 +102,14 @@ def _distinct_prefix(flags: np.ndarray, run: int) -> int:
 
 
 def remove_spurs(g: PixelGraph, spur_ratio: float, min_branch: float) -> bool:
-    """Remove dead ends that do not reach out of their junction, shortest first."""
+    """Remove dead ends that do not reach out of their junction, shortest first.
+
+    A dead end from meet node ``j`` to tip ``n`` goes when its length beyond ``j``'s
+    clearance circle is below ``max(min_branch, spur_ratio * clearance(n))``, or when the tip
+    lies less than :data:`CORNER_SPAN` times ``clearance(j)`` from ``j`` (straight-line, so
+    that the staircase of the pixel chain does not lengthen it): such a branch is no longer
+    than a corner bisector and is one whenever ``trim_ends`` could not tell.
+    """
     spurs = []
     for n in g.node_pix:
         if g.degree(n) == 1:
@@ -114,7 +130,9 @@ def remove_spurs(g: PixelGraph, spur_ratio: float, min_branch: float) -> bool:
         if g.degree(j) < 3:
             continue
         reach = length - g.node_clearance(j)
-        if reach < max(min_branch, spur_ratio * g.node_clearance(n)):
+        span = float(np.hypot(*(g.rc[g.node_pix[n]] - g.rc[g.node_pix[j]])))
+        short = reach < max(min_branch, spur_ratio * g.node_clearance(n))
+        if short or span < CORNER_SPAN * g.node_clearance(j):
             g.remove_node(n)
             changed = True
     return changed
