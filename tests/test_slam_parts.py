@@ -1,0 +1,309 @@
+"""The SLAM's parts one at a time, on hand-made maps that force each decision: the single rule's
+``defer_ratio``, the chi-square undo of a closure, the arrival heading's variance in the gate,
+the multi-hypothesis tracker's forks, topology drops, commits and pruning; then an end-to-end
+run and the shipped replay, whose decisions are pinned.
+
+The hand-made maps: node 0 (signature ``ANGLES_A``) at the origin and look-alike nodes
+(``ANGLES_B``, not rotation-symmetric, so each has one alignment) ten metres east, their poses
+held by near-certain factors so that the odometry test sees the traversal's covariance alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from hsslam.associate import Alignment
+from hsslam.associate.novelty import NewPlaceModel
+from hsslam.backend import PoseGraph, PoseGraphConfig
+from hsslam.config import SLAMConfig
+from hsslam.explore import make_strategy
+from hsslam.pipeline import WorldSpec, replay, run
+from hsslam.robot.records import Observation, Scan, Traversal
+from hsslam.slam import MapHypothesis, Visit
+from hsslam.slam.association import Association
+from hsslam.slam.frontend import ArrivalFrontend
+from hsslam.slam.mapping import MapBackEnd
+from hsslam.slam.stepper import HypothesisStepper
+from hsslam.slam.tracker import HypothesisTracker
+
+from .helpers import ROOT
+
+ANGLE_SIGMA = 0.01  # sensor edge-direction noise (rad)
+ANGLES_A = (-2.0, 0.5, 2.5)
+ANGLES_B = (-2.5, -0.3, 1.2)
+ANGLES_C = (-2.5, -1.0, 0.4, 1.9)  # a degree-4 node: no mapped node looks like it
+TIGHT = np.eye(3) * 1e-12  # a near-certain factor (m^2, rad^2)
+SCAN = Scan(np.full(16, 5.0), -math.pi, 2 * math.pi / 16, 10.0)
+
+
+def obs(angles: tuple[float, ...], arrival_index: int | None) -> Observation:
+    return Observation(len(angles), "meet", np.array(angles), arrival_index, SCAN)
+
+
+def traversal(step: int, slot: int, arrival: Observation) -> Traversal:
+    # Only the encoders (for the edge length and the factor ledger) and the arrival are read:
+    # the odometry and its covariance are passed to the parts directly.
+    enc = np.array([[5.0, 5.0], [5.0, 5.0]])
+    return Traversal(step, slot, np.zeros(3), np.eye(3), enc, 10.0, arrival, None)
+
+
+class Parts:
+    """The parts the facade wires, for one config."""
+
+    def __init__(self, config: SLAMConfig) -> None:
+        self.config = config
+        self.frontend = ArrivalFrontend(ANGLE_SIGMA)
+        self.association = Association(
+            config, self.frontend, 0.05, NewPlaceModel(config.new_place_min_tests)
+        )
+        self.backend = MapBackEnd(self.frontend, config.resolved_closure_chi2(), 2, False)
+        self.stepper = HypothesisStepper(config, self.frontend, self.association, self.backend)
+
+    def hypothesis(self, places: list[tuple[float, float]]) -> MapHypothesis:
+        """Node 0 (``ANGLES_A``) at the origin and a node (``ANGLES_B``) at each of ``places``,
+        node 0's slot ``k`` joined to slot 0 of node ``k + 1``; the robot at node 0, heading 0."""
+        h = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
+        self.backend.start(h, obs(ANGLES_A, None))
+        for k, (x, y) in enumerate(places):
+            node = self.backend.create_node(h, obs(ANGLES_B, 0))
+            h.graph.add_node(node, 0, (x, y, 0.0), TIGHT)
+            h.belief.link(0, k, node, 0, 10.0)
+        return h
+
+
+ODO_COV = np.diag([1.0, 1.0, 1e-2])  # the traversal's covariance (gtsam local, m^2 and rad^2)
+
+
+# --- Association: the single rule's deferral ------------------------------------------------
+
+
+def _single_arrival(y: float):
+    """Two look-alikes at (10, +-2); the robot leaves node 0 by its unexplored slot 2 and its
+    odometry says (10, y): d2 = (y -+ 2)^2, a log-likelihood margin of 4 y between them."""
+    parts = Parts(SLAMConfig(scan_test=False))
+    h = parts.hypothesis([(10.0, 2.0), (10.0, -2.0)])
+    t = traversal(0, 2, obs(ANGLES_B, 1))
+    (h,) = parts.stepper.advance(
+        h, t, np.array([10.0, y, 0.0]), ODO_COV, several=False, record=True
+    )
+    assert h.last_decision.kind == "ambiguous"  # both passed every layer
+    assert [p.node for p in h.last_decision.passing] == ([1, 2] if y > 0 else [2, 1])
+    return h
+
+
+def test_a_small_likelihood_margin_defers_to_a_new_node():
+    h = _single_arrival(0.25)  # margin e^1, below defer_ratio = 100
+    d2 = sorted(p.d2 for p in h.last_decision.passing)
+    assert d2 == pytest.approx([1.75**2, 2.25**2], rel=1e-3)
+    arrival = h.arrivals[-1]
+    assert (arrival.outcome, arrival.map_node) == ("ambiguous", 3)
+    assert len(h.belief) == 4 and h.graph.num_nodes == 4
+    assert h.belief.neighbour(0, 2) == (3, 1)
+
+
+def test_a_large_likelihood_margin_takes_the_likeliest():
+    h = _single_arrival(1.5)  # margin e^6 > defer_ratio = 100
+    arrival = h.arrivals[-1]
+    assert (arrival.outcome, arrival.map_node) == ("match", 1)
+    assert len(h.belief) == 3 and h.graph.num_nodes == 3
+    assert h.belief.neighbour(0, 2) == (1, 1)
+    assert h.visit.node == 1
+
+
+# --- MapBackEnd: closures accepted or undone by the chi-square ------------------------------
+
+
+def _closure(dy: float):
+    """A closure from node 1 (10, 2) to node 2 (10, -2) measured (0, -4 + dy, 0) with 0.1 m
+    sigma: ``dy`` = 5 m is 50 sigma off a graph that cannot give."""
+    parts = Parts(SLAMConfig())
+    h = parts.hypothesis([(10.0, 2.0), (10.0, -2.0)])
+    factors, ledger = h.graph.num_factors, len(h.factors)
+    depart, arrive = Visit(1, 0.0, (0, 1, 2)), Visit(2, 0.0, (0, 1, 2))
+    cov = np.diag([0.01, 0.01, 1e-4])
+    t = traversal(0, 1, obs(ANGLES_B, 1))
+    ok = parts.backend.close(h, t, depart, arrive, np.array([0.0, -4.0 + dy, 0.0]), cov)
+    return ok, h, factors, ledger
+
+
+def test_a_contradicting_closure_is_undone():
+    ok, h, factors, ledger = _closure(5.0)
+    assert ok is False
+    assert h.graph.num_factors == factors and len(h.factors) == ledger
+    assert h.counts.rejected_closures == 1
+    assert h.graph.estimate(2).y() == pytest.approx(-2.0, abs=1e-3)
+
+
+def test_a_consistent_closure_is_kept():
+    ok, h, factors, ledger = _closure(0.05)  # half a sigma
+    assert ok is True
+    assert h.graph.num_factors == factors + 1 and len(h.factors) == ledger + 1
+    assert h.counts.rejected_closures == 0
+    assert h.factors[-1].i == 1 and h.factors[-1].j == 2
+
+
+# --- ArrivalFrontend: the arrival heading's variance ----------------------------------------
+
+
+def test_the_gate_carries_the_arrival_headings_variance():
+    """Two near-certain nodes 10 m apart, a near-certain odometry that agrees, and an
+    alignment heading off by ``delta``: the innovation is a rotation ``delta`` alone, so
+    ``d2 = delta^2 / (2 sigma^2 / degree)``, the variance of the fitted heading."""
+    frontend = ArrivalFrontend(0.05)
+    g = PoseGraph()
+    g.add_first(0, (0.0, 0.0, 0.0), TIGHT)
+    g.add_node(1, 0, (10.0, 0.0, 0.0), TIGHT)
+    delta = 0.05
+    test = frontend.odometry_test(g, Visit(0, 0.0, (0, 1, 2)), np.array([10.0, 0, 0]), TIGHT, 3)
+    gate = test.gate(1, Alignment(delta, (0, 1, 2), 0.0))
+    assert gate.innovation == pytest.approx([0.0, 0.0, delta], abs=1e-9)
+    assert gate.d2 == pytest.approx(delta**2 / (2 * 0.05**2 / 3), rel=1e-6)  # = 1.5
+
+
+def test_an_arrival_visit_carries_the_headings_variance_into_its_factor():
+    frontend = ArrivalFrontend(0.05)
+    visit = frontend.arrival_visit(1, Alignment(0.3, (1, 2, 0), 0.0), 3)
+    assert (visit.node, visit.heading, visit.slot_of) == (1, 0.3, (1, 2, 0))
+    assert visit.heading_var == pytest.approx(2 * 0.05**2 / 3, rel=1e-12)
+    backend = MapBackEnd(frontend, 60.0, 2, False)
+    h = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
+    h.graph.add_first(0, (0.0, 0.0, 0.0), TIGHT)
+    h.graph.add_node(1, 0, (10.0, 0.0, -0.3), TIGHT)
+    entry = backend.add_factor(
+        h, traversal(0, 0, obs(ANGLES_B, 0)), Visit(0, 0.0, (0, 1, 2)), visit,
+        np.array([10.0, 0.0, 0.0]), TIGHT, new_node=False,
+    )  # fmt: skip
+    assert entry.arrive_var == visit.heading_var
+    assert h.graph.factor(entry.handle).covariance[2, 2] == pytest.approx(
+        1e-12 + 2 * 0.05**2 / 3, rel=1e-9
+    )
+
+
+# --- HypothesisTracker: forks, a topology drop, a commit; ratio and bound --------------------
+
+
+def test_two_interpretations_fork_and_a_known_move_commits_one():
+    """An arrival that looks like open node 1 (at its pose) is a match or a new place: two
+    hypotheses. The robot then leaves by the edge that, in the match, leads back to node 0
+    (degree 3) and arrives at a degree-4 node: the match is contradicted and dropped, the new
+    place is committed."""
+    parts = Parts(SLAMConfig(scan_test=False, multi_hypothesis=True))
+    first = parts.hypothesis([(10.0, 0.0)])
+    tracker = HypothesisTracker(parts.config, parts.stepper, first)
+    tracker.step(traversal(0, 1, obs(ANGLES_B, 1)), np.array([10.0, 0.0, 0.0]), ODO_COV)
+    assert len(tracker.alive) == 2
+    match, new = tracker.alive
+    assert [(a.outcome, a.map_node) for a in match.arrivals] == [("match", 1)]
+    assert [(a.outcome, a.map_node) for a in new.arrivals] == [("new", 2)]
+    assert match.score > new.score
+    stats = tracker.stats()
+    assert (stats.forks, stats.max_alive, stats.commits) == (1, 2, 0)
+
+    tracker.step(traversal(1, 0, obs(ANGLES_C, 0)), np.array([10.0, 0.0, 0.0]), ODO_COV)
+    (best,) = tracker.alive
+    assert [(a.outcome, a.map_node) for a in best.arrivals] == [("new", 2), ("new", 3)]
+    assert best.score == 0.0
+    stats = tracker.stats()
+    assert stats.pruned["topology"] == 1 and stats.commits == 1
+    assert sum(stats.pruned.values()) == 1
+
+
+class _Scripted:
+    """A stepper that turns the first live hypothesis into hand-scored, hand-flagged ones."""
+
+    def __init__(self, children: list[tuple[float, str | None]]) -> None:
+        self.children = children
+        self.pruned: Counter[str] = Counter()
+        self.forks = 0
+
+    def advance(self, h, t, odo, cov, *, several, record):
+        if not record:
+            return []
+        out = []
+        for score, flag in self.children:
+            c = h.fork()
+            c.score, c.flag = score, flag
+            out.append(c)
+        return out
+
+
+def _tracked(children, **config):
+    first = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
+    stepper = _Scripted(children)
+    tracker = HypothesisTracker(SLAMConfig(**config), stepper, first)
+    tracker.step(traversal(0, 0, obs(ANGLES_B, 0)), np.zeros(3), ODO_COV)
+    return tracker, stepper.pruned
+
+
+def test_ratio_and_bound_prune_on_scores():
+    # log(100) = 4.6: -5 and -20 fall below the ratio; of the three left the bound keeps two.
+    tracker, pruned = _tracked(
+        [(-4.0, None), (0.0, None), (-20.0, None), (-1.0, None), (-5.0, None)],
+        hypothesis_ratio=100.0,
+        max_hypotheses=2,
+    )
+    assert [h.score for h in tracker.alive] == [0.0, -1.0]
+    assert (pruned["ratio"], pruned["bound"]) == (2, 1)
+
+
+def test_flagged_hypotheses_go_first_and_a_lone_survivor_is_committed():
+    tracker, pruned = _tracked([(5.0, "chi2"), (3.0, "planarity"), (-1.0, None)])
+    (h,) = tracker.alive
+    assert h.flag is None and h.score == 0.0  # committed: the score is reset
+    assert (pruned["chi2"], pruned["planarity"], pruned["ratio"]) == (1, 1, 0)
+    assert tracker.commits == 1
+    # Only flagged ones: they are kept (some interpretation must remain), ranked by score.
+    tracker, pruned = _tracked([(1.0, "chi2"), (2.0, "planarity")])
+    assert [h.flag for h in tracker.alive] == ["planarity", "chi2"]
+    assert sum(pruned.values()) == 0
+
+
+# --- End to end -----------------------------------------------------------------------------
+
+
+def test_a_100_node_world_at_u_02_is_mapped_right():
+    """Seeds 0-5 all map this world right (443-457 arrivals); seed 0 is pinned so that a change
+    of any decision shows in the arrival count."""
+    r = run(
+        WorldSpec(size_m=2400, nodes=100, seed=0), uncertainty=0.2, seed=0, out=None, progress=False
+    )
+    s = r.summary
+    assert s["success_rate"] == 1.0 and s["map_correct"] is True
+    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (106, 106, 443)
+    assert s["associations"] == {
+        "correct": 173,
+        "false_match": 0,
+        "missed_match": 0,
+        "ambiguous": 0,
+    }
+
+
+#: The shipped run's replay, ``(outcome, map_node)`` per arrival. Taken from the current code;
+#: it equals the output of b815adf, the last commit before the SLAM became a package of parts
+#: (replayed there and compared).
+SMALL_RUN_DECISIONS = [
+    ("new", 1), ("known", 0), ("new", 2), ("known", 0), ("new", 3), ("known", 0),
+    ("known", 3), ("match", 2), ("known", 3), ("new", 4), ("known", 3), ("match", 1),
+    ("known", 3), ("known", 4), ("new", 5), ("known", 4), ("new", 6), ("known", 4),
+    ("new", 7), ("known", 4), ("known", 6), ("match", 5), ("known", 6), ("match", 7),
+    ("known", 6), ("known", 5), ("match", 2), ("known", 5), ("known", 4), ("known", 7),
+    ("match", 1), ("known", 7),
+]  # fmt: skip
+
+
+def test_the_shipped_replay_keeps_its_decisions(tmp_path):
+    data = ROOT / "data"
+    replay(
+        data / "small_run" / "run.mcap",
+        out=tmp_path,
+        map_path=data / "small_world" / "map.yaml",
+        progress=False,
+    )
+    with open(tmp_path / "associations.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["outcome"], int(r["map_node"])) for r in rows] == SMALL_RUN_DECISIONS
