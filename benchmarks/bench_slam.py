@@ -28,24 +28,38 @@ variant got through 6387 arrivals, all associations right, in a 600 s budget. So
 script runs for an hour or more; ``--nodes 240`` gives the default world only,
 ``--fast-budget`` and ``--budget`` cap each run.
 
+Fork cost. After the default variant's run at 240 nodes the script also times forking the
+best map hypothesis (:meth:`MapHypothesis.fork`: iSAM2's copy constructor, no re-elimination)
+and its pose graph alone (:meth:`PoseGraph.fork`), side by side with two naive deep copies of
+the pose graph: re-adding every factor record into a fresh ``PoseGraph`` (one iSAM2 update
+each, as the SLAM built it) and a g2o round trip (write, then ``PoseGraph.from_g2o``, one batch
+update). ``--fork-only`` runs that default world and this comparison alone (about 30 s).
+
 Run: ``python benchmarks/bench_slam.py [--nodes 240 1000 4000] [--budget 300]
-[--fast-budget 3600] [--no-naive]``.
+[--fast-budget 3600] [--no-naive] [--fork-only]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import statistics
+import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
+import gtsam
 import numpy as np
 
+from hsslam.backend import PoseGraph
+from hsslam.backend.records import FactorKind
 from hsslam.config import SLAMConfig
 from hsslam.eval.metrics import evaluate_run
 from hsslam.pipeline import MAX_TRAVERSALS_PER_EDGE, WorldSpec, build_world, slam_for
 from hsslam.robot import RobotParams, Simulator
-from hsslam.slam import SLAMError
+from hsslam.slam import HSSLAM, SLAMError
 
 UNCERTAINTY = 0.2
 SEED = 0
@@ -76,9 +90,11 @@ def size_for(nodes: int) -> float:
     return BASE_SIZE_M * math.sqrt(nodes / BASE_NODES)
 
 
-def drive(grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: float) -> Figures:
+def drive(
+    grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: float
+) -> tuple[Figures, HSSLAM]:
     """Map the world live, as :func:`hsslam.pipeline.run` does without outputs, stopping after
-    ``budget_s`` seconds of wall time."""
+    ``budget_s`` seconds of wall time; the figures and the SLAM as it ended."""
     params = RobotParams.from_uncertainty(UNCERTAINTY, gvg)
     sim = Simulator(grid, gvg, params, seed=SEED)
     slam = slam_for(params, config, grid.resolution)
@@ -116,7 +132,7 @@ def drive(grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: flo
         slam.estimates(),
         gvg,
     )
-    return Figures(
+    figures = Figures(
         variant,
         nodes,
         len(gvg),
@@ -128,6 +144,65 @@ def drive(grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: flo
         metrics.success_rate,
         metrics.map_correct if status == "complete" else None,
     )
+    return figures, slam
+
+
+def rebuild(graph: PoseGraph) -> PoseGraph:
+    """The naive deep copy: every factor record re-added, in order, into a fresh graph (a
+    between factor that reaches a new node from an existing one adds that node)."""
+    out = PoseGraph(graph.config)
+    for r in graph.factors():
+        if r.kind is FactorKind.PRIOR:
+            out.add_first(r.i, r.measurement, r.covariance)
+        elif r.i in out and r.j in out:
+            out.add_between(r.i, r.j, r.measurement, r.covariance)
+        elif r.i in out:
+            out.add_node(r.j, r.i, r.measurement, r.covariance)
+        else:  # reached from j: the inverse pose, its covariance carried by the adjoint
+            z = gtsam.Pose2(*r.measurement)
+            ad = np.asarray(z.AdjointMap())
+            out.add_node(r.i, r.j, z.inverse(), ad @ r.covariance @ ad.T)
+    return out
+
+
+def g2o_round_trip(graph: PoseGraph, folder: Path) -> PoseGraph:
+    """The naive deep copy through a file: write g2o, read it back (one batch update)."""
+    path = folder / "graph.g2o"
+    graph.write_g2o(path)
+    return PoseGraph.from_g2o(path, config=graph.config)
+
+
+def median_ms(fn: Callable[[], object], repeats: int) -> float:
+    """Median wall time of ``fn()`` over ``repeats`` calls (milliseconds)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * statistics.median(times)
+
+
+def fork_costs(slam: HSSLAM) -> None:
+    """Print the fork cost of the best hypothesis side by side with naive deep copies."""
+    h = slam.best
+    g = h.graph
+    copy = rebuild(g)
+    # The rebuild must be a copy: same factors, and the same optimum once converged.
+    assert copy.num_factors == g.num_factors and copy.num_nodes == g.num_nodes
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = [
+            ("MapHypothesis.fork()", median_ms(h.fork, 20), 20),
+            ("PoseGraph.fork()", median_ms(g.fork, 20), 20),
+            ("re-add every factor", median_ms(lambda: rebuild(g), 3), 3),
+            ("g2o round trip", median_ms(lambda: g2o_round_trip(g, Path(tmp)), 5), 5),
+        ]
+    print(
+        f"fork cost of the best hypothesis: {g.num_nodes} poses, {g.num_factors} factors, "
+        f"{len(h.belief)} map nodes (median wall time)"
+    )
+    base = rows[0][1]
+    for name, ms, n in rows:
+        print(f"  {name:<22} {ms:>9.3f} ms  x{ms / base:>7.1f}  (median of {n})")
 
 
 def row(f: Figures) -> str:
@@ -159,7 +234,19 @@ def main() -> None:
         "--fast-budget", type=float, default=3600.0, help="default variant's budget (s)"
     )
     parser.add_argument("--no-naive", action="store_true", help="skip the naive variant")
+    parser.add_argument(
+        "--fork-only",
+        action="store_true",
+        help="only the 240-node default run and its fork cost",
+    )
     args = parser.parse_args()
+    if args.fork_only:
+        grid, gvg = build_world(WorldSpec(size_m=size_for(BASE_NODES), nodes=BASE_NODES, seed=SEED))
+        f, slam = drive(grid, gvg, SLAMConfig(), "hsslam", BASE_NODES, args.fast_budget)
+        print(HEADER)
+        print(row(f))
+        fork_costs(slam)
+        return
     variants = [("hsslam", SLAMConfig(), args.fast_budget)]
     if not args.no_naive:
         variants.append(("naive", SLAMConfig(candidates="all", batch_backend=True), args.budget))
@@ -175,9 +262,11 @@ def main() -> None:
             flush=True,
         )
         for name, config, budget in variants:
-            f = drive(grid, gvg, config, name, n, budget)
+            f, slam = drive(grid, gvg, config, name, n, budget)
             results.append(f)
             print("  " + row(f), flush=True)
+            if name == "hsslam" and n == BASE_NODES:
+                fork_costs(slam)
     print()
     print(HEADER)
     for f in results:
