@@ -187,7 +187,7 @@ def fork_costs(slam: HSSLAM) -> None:
     h = slam.best
     g = h.graph
     copy = rebuild(g)
-    # The rebuild must be a copy: same factors, and the same optimum once converged.
+    # The rebuild must be a copy of the graph: every factor and every pose.
     assert copy.num_factors == g.num_factors and copy.num_nodes == g.num_nodes
     with tempfile.TemporaryDirectory() as tmp:
         rows = [
