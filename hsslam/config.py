@@ -89,6 +89,10 @@ class SLAMConfig(BaseModel):
         interpretation of one arrival is not kept when the best is this much likelier).
     max_hypotheses
         The most hypotheses alive at once; the least likely beyond it are dropped.
+    separating_moves
+        While several hypotheses are alive, drive (from a closed node) to the nearest place
+        where the best and the runner-up disagree about an edge, instead of the strategy's
+        next open node (:mod:`hsslam.slam.separation`).
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
@@ -128,6 +132,7 @@ class SLAMConfig(BaseModel):
     multi_hypothesis: bool = False
     hypothesis_ratio: float = Field(1e4, gt=1.0)
     max_hypotheses: int = Field(8, ge=1)
+    separating_moves: bool = True
     defer_ambiguous: bool = True
     defer_ratio: float = Field(100.0, gt=1.0)
     relinearize_threshold: float = Field(0.01, ge=0.0)

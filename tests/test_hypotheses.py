@@ -9,9 +9,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hsslam.backend import PoseGraph
-from hsslam.explore import MapBelief
-from hsslam.slam import genus
+from hsslam.backend import PoseGraph, PoseGraphConfig
+from hsslam.explore import MapBelief, make_strategy
+from hsslam.slam import MapHypothesis, Visit, genus
+from hsslam.slam.separation import Separation, disagreements
 
 
 def bouquet(pairs: list[tuple[int, int]], degree: int) -> MapBelief:
@@ -99,3 +100,40 @@ def test_a_copied_belief_is_independent():
     assert b.neighbour(e.a, e.slot_a) == (e.b, e.slot_b)
     assert c.neighbour(e.a, e.slot_a) is None
     assert b.n_open() == 0 and c.n_open() == 3
+
+
+def _hypothesis(belief: MapBelief, visits: list[tuple[int, tuple[int, ...]]]) -> MapHypothesis:
+    h = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
+    h.belief = belief
+    h.visits = [Visit(n, 0.0, slots) for n, slots in visits]
+    h.visit = h.visits[-1]
+    return h
+
+
+def test_separation_targets_the_slot_one_hypothesis_knows_and_the_other_does_not():
+    # A: the robot stands at crossing 1 again (re-identified; its slot 1 explored towards 2
+    # earlier). B: the same moves, but that arrival was a new node, a duplicate of 1 whose
+    # slot 1 is unexplored. Driving that slot separates them; A's node 0 slot 1 (explored in
+    # B towards the duplicate) is a disagreement too.
+    def base() -> MapBelief:
+        b = MapBelief()
+        for _ in range(3):
+            b.add_node([-1.0, 1.0], "meet")
+        b.link(0, 0, 1, 0, 10.0)
+        b.link(1, 1, 2, 0, 10.0)
+        return b
+
+    a_belief = base()
+    b_belief = base()
+    dup = b_belief.add_node([-1.0, 1.0], "meet")
+    b_belief.link(0, 1, dup, 0, 10.0)
+    a = _hypothesis(a_belief, [(0, (0, 1)), (1, (0, 1)), (0, (0, 1)), (1, (0, 1))])
+    b = _hypothesis(b_belief, [(0, (0, 1)), (1, (0, 1)), (0, (0, 1)), (dup, (0, 1))])
+    assert sorted(disagreements(a, b)) == [(0, 1), (1, 1)]
+    assert disagreements(a, a) == []
+    sep = Separation(True)
+    # The robot at closed node 1 of A (not owed a come-back): the nearest disagreement is
+    # its own slot 1.
+    assert sep.next_slot([a, b]) == 1 and sep.moves == 1
+    assert Separation(False).next_slot([a, b]) is None
+    assert sep.next_slot([a]) is None

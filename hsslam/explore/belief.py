@@ -350,6 +350,10 @@ class MapBelief:
         lengths = [e.length for e in self.edges()]
         return float(np.median(lengths)) if lengths else None
 
+    def path_lengths(self, a: int) -> dict[int, float]:
+        """Known path length (metres) from ``a`` to every node reachable from it."""
+        return self._dijkstra(a, lambda n: False)[0]
+
     # --- internals --------------------------------------------------------------------------
     def _dijkstra(
         self, a: int, stop: Callable[[int], bool], bound: float = math.inf

@@ -40,6 +40,7 @@ from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.records import SLAMError, Visit
 from hsslam.slam.report import NewPlaceStats, SLAMReport
+from hsslam.slam.separation import Separation
 from hsslam.slam.stepper import HypothesisStepper
 from hsslam.slam.tracker import HypothesisTracker
 
@@ -86,6 +87,7 @@ class HSSLAM:
         stepper = HypothesisStepper(config, frontend, self.association, self.backend)
         self.hypotheses = HypothesisTracker(config, stepper, first)
         self.calibration = CalibrationSchedule(config)
+        self.separation = Separation(config.separating_moves and config.multi_hypothesis)
         self.observers: list[Observer] = []
         self.travel_m = 0.0
         self.step_times_s: list[float] = []
@@ -101,7 +103,9 @@ class HSSLAM:
         exploration is complete (live runs only; a replay follows the recorded moves)."""
         h = self.best
         visit = self._visit()
-        slot = h.strategy.next_move(h.belief, visit.node, h.arrived_via)
+        slot = self.separation.next_slot(self.hypotheses.alive)
+        if slot is None:
+            slot = h.strategy.next_move(h.belief, visit.node, h.arrived_via)
         return None if slot is None else visit.slot_of.index(slot)
 
     def process(self, traversal: Traversal) -> Arrival:
@@ -196,8 +200,8 @@ class HSSLAM:
         """The robot's estimated pose at every node it reached, ``(M, 3)`` in the map frame."""
         est = self.estimates()
         out = []
-        for node, heading in self.best.visits:
-            p = gtsam.Pose2(*est[node]).compose(gtsam.Pose2(0.0, 0.0, heading))
+        for v in self.best.visits:
+            p = gtsam.Pose2(*est[v.node]).compose(gtsam.Pose2(0.0, 0.0, v.heading))
             out.append([p.x(), p.y(), p.theta()])
         return np.array(out).reshape(-1, 3)
 

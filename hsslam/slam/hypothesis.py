@@ -53,7 +53,7 @@ class MapHypothesis:
     visit: Visit | None = None
     arrived_via: int | None = None
     arrivals: list[Arrival] = field(default_factory=list)
-    visits: list[tuple[int, float]] = field(default_factory=list)
+    visits: list[Visit] = field(default_factory=list)
     open_after_new: list[int] = field(default_factory=list)
     counts: HypothesisCounts = field(default_factory=HypothesisCounts)
     score: float = 0.0
@@ -91,7 +91,7 @@ class MapHypothesis:
         self.arrivals.append(arrival)
         self.visit = visit
         self.arrived_via = visit.slot_of[arrival_index]
-        self.visits.append((visit.node, visit.heading))
+        self.visits.append(visit)
 
 
 __all__ = ["HypothesisCounts", "MapHypothesis"]

@@ -52,7 +52,7 @@ class MapBackEnd:
         node = self.create_node(h, obs)
         h.graph.add_first(node, (0.0, 0.0, 0.0), _PRIOR_COV)
         h.visit = self.frontend.start_visit(node, obs.degree)
-        h.visits.append((node, 0.0))
+        h.visits.append(h.visit)
 
     @staticmethod
     def create_node(h: MapHypothesis, obs: Observation) -> int:

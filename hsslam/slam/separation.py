@@ -1,0 +1,80 @@
+"""Moves that separate live map hypotheses (Choset and Nagatani explore until a match is
+unique; here the robot goes where two interpretations predict different things).
+
+Two hypotheses that differ by one association (say "this crossing is node ``c``" against
+"it is a new node ``c'``") explain every later move alike as long as the robot stays away from
+that crossing: the exploration plans on the best, which has already closed the region, so the
+runner-up would stay alive for ever and crowd the bound. Where they differ is an edge: a slot
+of the crossing that one hypothesis has explored (it knows where the edge leads) and the other
+has not (in it the crossing is a new node with unexplored slots). Driving that edge is a known
+move in one (its odometry innovation scores it) and an exploration in the other (a new node,
+scored by the density of places, or a match), so one such move moves the scores apart.
+
+The places of the two hypotheses are paired through their visit histories (both saw the robot
+at the same place at every step; the observation's edge ``m`` is slot ``slot_of[m]`` in each),
+and the nearest disagreeing slot by known path in the best hypothesis is the target. The
+planner only acts when the best hypothesis' strategy would travel (the robot stands at a
+closed node and is not owed a come-back), so breadth-first exploration and its round trips
+for the PC-method are left alone.
+"""
+
+from __future__ import annotations
+
+from hsslam.slam.hypothesis import MapHypothesis
+
+
+def disagreements(a: MapHypothesis, b: MapHypothesis) -> list[tuple[int, int]]:
+    """``(node, slot)`` of ``a`` explored in exactly one of ``a`` and ``b`` (at the same
+    place), pairing places through the latest visit of each of ``a``'s nodes."""
+    out: list[tuple[int, int]] = []
+    seen: set[int] = set()
+    for va, vb in zip(reversed(a.visits), reversed(b.visits), strict=False):
+        if va.node in seen:
+            continue
+        seen.add(va.node)
+        for sa, sb in zip(va.slot_of, vb.slot_of, strict=True):
+            if a.belief.is_explored(va.node, sa) != b.belief.is_explored(vb.node, sb):
+                out.append((va.node, sa))
+    return out
+
+
+class Separation:
+    """Plans the moves to the nearest disagreement of the best and the runner-up."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.plan: list[tuple[int, int]] = []
+        self.moves = 0
+
+    def next_slot(self, alive: list[MapHypothesis]) -> int | None:
+        """The slot of the best hypothesis' current node to leave through, or ``None`` to
+        let the strategy choose."""
+        if not self.enabled or len(alive) < 2:
+            self.plan = []
+            return None
+        best = alive[0]
+        here = best.visit.node
+        if (best.arrivals and best.arrivals[-1].through_unexplored) or best.belief.is_open(here):
+            self.plan = []
+            return None
+        if not self.plan or self.plan[0][0] != here:
+            self.plan = self._plan(best, alive[1])
+        if not self.plan:
+            return None
+        self.moves += 1
+        return self.plan.pop(0)[1]
+
+    @staticmethod
+    def _plan(best: MapHypothesis, other: MapHypothesis) -> list[tuple[int, int]]:
+        targets = disagreements(best, other)
+        if not targets:
+            return []
+        dist = best.belief.path_lengths(best.visit.node)
+        reachable = [t for t in targets if t[0] in dist]
+        if not reachable:
+            return []
+        node, slot = min(reachable, key=lambda t: (dist[t[0]], t))
+        return [*best.belief.shortest_path(best.visit.node, node), (node, slot)]
+
+
+__all__ = ["Separation", "disagreements"]
