@@ -124,7 +124,9 @@ def _report(result, out: Path) -> None:
         f"associations: {a['correct']} correct, {a['false_match']} false, {a['missed_match']} missed, "
         f"{a['ambiguous']} ambiguous; success {100 * s['success_rate']:.1f} %; "
         f"map {'correct' if s['map_correct'] else 'WRONG'}; travel {s['travel_length_m'] / 1000:.1f} km; "
-        f"max open nodes {s['max_open_nodes']}; node ATE {s['node_ate_m']:.1f} m; {s['wall_time_s']:.1f} s"
+        f"max open nodes {s['max_open_nodes']}; "
+        f"hypotheses alive at most {s.get('hypotheses', {}).get('max_alive', 1)}; "
+        f"node ATE {s['node_ate_m']:.1f} m; {s['wall_time_s']:.1f} s"
     )
     if s.get("first_error_association") is not None:
         typer.echo(
@@ -147,7 +149,10 @@ def run_command(
         typer.Option(help="Odometry uncertainty u: 1-sigma end error / length of a median edge."),
     ] = 0.2,
     strategy: Annotated[
-        str | None, typer.Option(help="rnna, rnna_compact, dfs or dfs_nearest (default: config's).")
+        str | None,
+        typer.Option(
+            help="rnna, rnna_paper, rnna_compact, dfs or dfs_nearest (default: config's)."
+        ),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the world and of the simulation.")] = 0,
     systematic: Annotated[
@@ -221,7 +226,10 @@ def sweep_command(
         str, typer.Option(help="Comma list of odometry uncertainties u (>= 0).")
     ] = "0,0.05,0.1,0.15,0.2",
     strategy: Annotated[
-        str, typer.Option(help="Comma list of strategies (rnna, rnna_compact, dfs, dfs_nearest).")
+        str,
+        typer.Option(
+            help="Comma list of strategies (rnna, rnna_paper, rnna_compact, dfs, dfs_nearest)."
+        ),
     ] = "rnna,dfs",
     seeds: Annotated[int, typer.Option(help="Seeds per grid point (one world each).")] = 10,
     systematic: Annotated[

@@ -82,7 +82,10 @@ class SLAMConfig(BaseModel):
     multi_hypothesis
         Keep every interpretation of an arrival that passed MLDA (several matches, or a match
         and a new place that looks the same) as a map hypothesis of its own, scored by its
-        likelihood and pruned as evidence comes in (:mod:`hsslam.slam.tracker`). Off: the
+        likelihood and pruned as evidence comes in (:mod:`hsslam.slam.tracker`). On by
+        default: where scans tell places apart nothing forks and the run is the single rule's
+        (default world, seeds 0-2 at u = 0.2: the same maps at the same cost); where they do
+        not (identical blocks, warehouse032) it maps what the single rule breaks. Off: the
         single rule (the new-place test, then ``defer_ratio``).
     hypothesis_ratio
         Hypotheses less likely than the best by more than this factor are dropped (and an
@@ -129,7 +132,7 @@ class SLAMConfig(BaseModel):
     calibration_noise_round_trips: int = Field(30, ge=2)
     closure_chi2: float | None = Field(None, gt=0.0)
     closure_iterations: int = Field(2, ge=0)
-    multi_hypothesis: bool = False
+    multi_hypothesis: bool = True
     hypothesis_ratio: float = Field(1e4, gt=1.0)
     max_hypotheses: int = Field(8, ge=1)
     separating_moves: bool = True

@@ -265,7 +265,11 @@ def test_warehouse_lattice_needs_the_new_place_test():
     the scan test, and without the new-place test a new crossing next to a mapped one is
     taken for it; with it the map is right."""
     world = WorldSpec(map=shared_map("warehouse032"))
-    on = run(world, uncertainty=0.05, seed=0, config=SLAMConfig(), out=None, progress=False)
+    # The single rule with the paper's RNNA order: the case this test was made on (the
+    # tolerant order breaks this seed under the single rule; multi-hypothesis maps it, see
+    # test_multi_hypothesis_maps_the_warehouse).
+    single = SLAMConfig(strategy="rnna_paper", multi_hypothesis=False)
+    on = run(world, uncertainty=0.05, seed=0, config=single, out=None, progress=False)
     s = on.summary
     assert s["success_rate"] == 1.0 and s["map_correct"] is True
     place = s["new_place_test"]
@@ -275,9 +279,25 @@ def test_warehouse_lattice_needs_the_new_place_test():
         world,
         uncertainty=0.05,
         seed=0,
-        config=SLAMConfig(new_place_test=False),
+        config=single.with_overrides(new_place_test=False),
         out=None,
         progress=False,
     )
     assert off.summary["map_correct"] is False
     assert off.summary["associations"]["false_match"] >= 1
+
+
+@pytest.mark.slow
+def test_multi_hypothesis_maps_the_warehouse_where_the_single_rule_breaks():
+    """warehouse032 at u = 0.1: with the tolerant RNNA the single rule's first wrong
+    association comes at 110 and the map is wrong; multi-hypothesis association keeps the
+    look-alike interpretations alive, drives where they disagree, and maps it right."""
+    world = WorldSpec(map=shared_map("warehouse032"))
+    multi = run(world, uncertainty=0.1, seed=0, config=SLAMConfig(), out=None, progress=False)
+    s = multi.summary
+    assert s["success_rate"] == 1.0 and s["map_correct"] is True
+    assert s["hypotheses"]["forks"] > 10 and s["hypotheses"]["max_alive"] >= 2
+    assert s["hypotheses"]["commits"] >= 1
+    single = SLAMConfig(multi_hypothesis=False)
+    off = run(world, uncertainty=0.1, seed=0, config=single, out=None, progress=False)
+    assert off.summary["map_correct"] is False

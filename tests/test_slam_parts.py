@@ -85,7 +85,7 @@ ODO_COV = np.diag([1.0, 1.0, 1e-2])  # the traversal's covariance (gtsam local, 
 def _single_arrival(y: float):
     """Two look-alikes at (10, +-2); the robot leaves node 0 by its unexplored slot 2 and its
     odometry says (10, y): d2 = (y -+ 2)^2, a log-likelihood margin of 4 y between them."""
-    parts = Parts(SLAMConfig(scan_test=False))
+    parts = Parts(SLAMConfig(scan_test=False, multi_hypothesis=False))
     h = parts.hypothesis([(10.0, 2.0), (10.0, -2.0)])
     t = traversal(0, 2, obs(ANGLES_B, 1))
     (h,) = parts.stepper.advance(
