@@ -16,7 +16,7 @@ chi-square rejects drops its fork, and one that makes the map non-planar flags i
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -31,6 +31,18 @@ from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.planarity import genus
 from hsslam.slam.records import SLAMError, Visit
+
+
+@dataclass(frozen=True)
+class _Move:
+    """One traversal as a hypothesis sees it: the record, where the robot left from, the
+    departure slot, and the odometry with its covariance (local convention)."""
+
+    t: Traversal
+    visit: Visit
+    depart_slot: int
+    odo: np.ndarray
+    cov: np.ndarray
 
 
 class HypothesisStepper:
@@ -67,28 +79,27 @@ class HypothesisStepper:
         depart_slot = visit.slot_of[t.slot]
         known = h.belief.neighbour(visit.node, depart_slot)
         if known is not None:
-            return self._known(h, t, visit, known, odo, cov, several)
+            return self._known(h, _Move(t, visit, depart_slot, odo, cov), known, several)
         decision = self.association.decide(h, t, visit, depart_slot, odo, cov)
         if record:
             self.association.new_place.record(decision.far_scan)
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         h.last_decision = decision
+        move = _Move(t, visit, depart_slot, odo, cov)
         if self.config.multi_hypothesis:
-            return self._branch(h, t, visit, depart_slot, odo, cov, decision)
+            return self._branch(h, move, decision)
         match, outcome = self.association.single(decision)
-        self._settle(h, t, visit, depart_slot, odo, cov, decision, match, outcome)
+        self._settle(h, move, decision, match, outcome)
         return [h]
 
     def _known(
         self,
         h: MapHypothesis,
-        t: Traversal,
-        visit: Visit,
+        m: _Move,
         known: tuple[int, int],
-        odo: np.ndarray,
-        cov: np.ndarray,
         several: bool,
     ) -> list[MapHypothesis]:
+        t, visit, odo, cov = m.t, m.visit, m.odo, m.cov
         node, entry = known
         alignment = self.frontend.known_alignment(t.arrival, h.signatures[node], entry)
         if alignment is None:
@@ -113,30 +124,27 @@ class HypothesisStepper:
     def _settle(
         self,
         h: MapHypothesis,
-        t: Traversal,
-        visit: Visit,
-        depart_slot: int,
-        odo: np.ndarray,
-        cov: np.ndarray,
+        m: _Move,
         decision: Decision,
         match: tuple[int, Alignment] | None,
         outcome: str,
     ) -> bool:
         """Apply one outcome to ``h`` (a rejected closure becomes a new node); ``True`` when
         the arrival was matched."""
+        t, visit, depart_slot = m.t, m.visit, m.depart_slot
         index = t.arrival.arrival_index
         if match is not None and h.belief.is_explored(match[0], match[1].entry_slot(index)):
             # Only the naive variant (candidates="all") can propose this: a node entered
             # through an edge it already knows cannot be reached through an unexplored one.
             match, outcome = None, "new"
         arrival = Arrival(t.step, True, outcome, -1, dict(decision.counts))
-        if match is not None and self._close(h, t, visit, depart_slot, odo, cov, match, arrival):
+        if match is not None and self._close(h, m, match, arrival):
             return True
         if match is not None:
             outcome = "new"
         node = self.backend.create_node(h, t.arrival)
         arrive = self.frontend.start_visit(node, t.arrival.degree)
-        self.backend.add_factor(h, t, visit, arrive, odo, cov, new_node=True)
+        self.backend.add_factor(h, t, visit, arrive, m.odo, m.cov, new_node=True)
         h.belief.link(visit.node, depart_slot, node, index, _length(t))
         h.open_after_new.append(h.belief.n_open())
         h.arrive(Arrival(t.step, True, outcome, node, dict(decision.counts)), arrive, index)
@@ -145,11 +153,7 @@ class HypothesisStepper:
     def _close(
         self,
         h: MapHypothesis,
-        t: Traversal,
-        visit: Visit,
-        depart_slot: int,
-        odo: np.ndarray,
-        cov: np.ndarray,
+        m: _Move,
         match: tuple[int, Alignment],
         arrival: Arrival,
         *,
@@ -157,26 +161,23 @@ class HypothesisStepper:
     ) -> bool:
         """A loop closure in ``h``: factor, optimisation, chi-square, link and ``arrival``
         (put at the matched node); ``False`` when the chi-square rejected it."""
+        t, visit = m.t, m.visit
         node, alignment = match
         arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
-        if not self.backend.close(h, t, visit, arrive, odo, cov, undo=undo):
+        if not self.backend.close(h, t, visit, arrive, m.odo, m.cov, undo=undo):
             return False
         index = t.arrival.arrival_index
-        h.belief.link(visit.node, depart_slot, node, alignment.entry_slot(index), _length(t))
+        h.belief.link(visit.node, m.depart_slot, node, alignment.entry_slot(index), _length(t))
         h.arrive(replace(arrival, map_node=node), arrive, index)
         return True
 
     def _branch(
         self,
         h: MapHypothesis,
-        t: Traversal,
-        visit: Visit,
-        depart_slot: int,
-        odo: np.ndarray,
-        cov: np.ndarray,
+        m: _Move,
         decision: Decision,
     ) -> list[MapHypothesis]:
-        index = t.arrival.arrival_index
+        index = m.t.arrival.arrival_index
         kept = [
             i
             for i in self.association.interpretations(h, decision)
@@ -184,18 +185,12 @@ class HypothesisStepper:
         ]
         if len(kept) <= 1:
             match = (kept[0].node, kept[0].alignment) if kept and kept[0].node is not None else None
-            matched = self._settle(
-                h, t, visit, depart_slot, odo, cov, decision, match, "match" if match else "new"
-            )
+            matched = self._settle(h, m, decision, match, "match" if match else "new")
             h.score += kept[0].log_likelihood if matched else self.association.log_place(h)
             return [h]
-        children = [
-            c
-            for i in kept
-            if (c := self._child(h, t, visit, depart_slot, odo, cov, decision, i)) is not None
-        ]
+        children = [c for i in kept if (c := self._child(h, m, decision, i)) is not None]
         if not children:
-            self._settle(h, t, visit, depart_slot, odo, cov, decision, None, "new")
+            self._settle(h, m, decision, None, "new")
             return [h]
         self.forks += len(children) - 1
         return children
@@ -203,11 +198,7 @@ class HypothesisStepper:
     def _child(
         self,
         h: MapHypothesis,
-        t: Traversal,
-        visit: Visit,
-        depart_slot: int,
-        odo: np.ndarray,
-        cov: np.ndarray,
+        m: _Move,
         decision: Decision,
         interpretation: Interpretation,
     ) -> MapHypothesis | None:
@@ -215,11 +206,11 @@ class HypothesisStepper:
         child = h.fork()
         child.score += interpretation.log_likelihood
         if interpretation.node is None:
-            self._settle(child, t, visit, depart_slot, odo, cov, decision, None, "new")
+            self._settle(child, m, decision, None, "new")
             return child
         match = (interpretation.node, interpretation.alignment)
-        arrival = Arrival(t.step, True, "match", -1, dict(decision.counts))
-        if not self._close(child, t, visit, depart_slot, odo, cov, match, arrival, undo=False):
+        arrival = Arrival(m.t.step, True, "match", -1, dict(decision.counts))
+        if not self._close(child, m, match, arrival, undo=False):
             self.pruned["chi2"] += 1
             return None
         if genus(child.belief) > 0:
