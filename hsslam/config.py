@@ -1,8 +1,8 @@
 """Configuration of the SLAM pipeline (pydantic), loadable from YAML.
 
-Derived defaults (the angle tolerance from the sensor's angular noise) are filled in one place,
-:meth:`SLAMConfig.resolved`, and the configuration actually used is written next to every
-result (``config.yaml``).
+Derived defaults are filled in by :meth:`SLAMConfig.resolved_angle_tolerance` (from the
+sensor's angular noise) and :meth:`SLAMConfig.resolved_closure_chi2` (from ``gamma_o``), and
+the configuration actually used is written next to every result (``config.yaml``).
 """
 
 from __future__ import annotations

@@ -17,8 +17,6 @@ from hsslam.associate import (
     AssociationError,
     Candidate,
     GraphOdometryTest,
-    Hypothesis,
-    HypothesisSet,
     NodeSignature,
     additive_to_local,
     angle_tolerance,
@@ -628,33 +626,3 @@ def test_mlda_rejects_bad_thresholds_and_duplicates():
             angle_tol=TOL,
             sigma_range=0.05,
         )
-
-
-# ------------------------------------------------------------------------------ hypotheses
-
-
-def test_hypothesis_set_defers_until_evidence_separates():
-    a1, a2 = Alignment(0.5, (0, 1, 2), 0.0), Alignment(0.5, (1, 2, 0), 0.0)
-    passing = [Hypothesis(4, a1, 2.0, chi2.sf(2.0, 3)), Hypothesis(9, a2, 3.0, chi2.sf(3.0, 3))]
-    hs = HypothesisSet(20, passing, gamma_o=1e-4, ratio=100.0)
-    assert [t.node for t in hs.tracks] == [4, 9, None]
-    assert hs.tracks[2].log_likelihood == pytest.approx(-0.5 * chi2.isf(1e-4, 3))
-    assert hs.decision() is None  # 4 vs 9: likelihood ratio exp(0.5) only
-    # Node 9's prediction fails (the arrival had the wrong degree): 9 is out; 4 vs new is
-    # exp((21.1 - 2) / 2) > 100: decided.
-    hs.update({(9, a2.slot_of): -math.inf})
-    assert [t.node for t in hs.tracks] == [4, None]
-    won = hs.decision()
-    assert won is not None and won.node == 4 and won.alignment == a1
-    with pytest.raises(AssociationError, match="unknown"):
-        hs.update({(9, a2.slot_of): 0.0})
-
-
-def test_hypothesis_set_can_decide_new():
-    a1 = Alignment(0.0, (0, 1, 2), 0.0)
-    hs = HypothesisSet(20, [Hypothesis(4, a1, 20.0, chi2.sf(20.0, 3))], gamma_o=1e-4)
-    assert hs.decision() is None
-    # The match predicted the next arrival at a known node; odometry there says d2 = 40.
-    hs.update({(4, a1.slot_of): -20.0, None: hs.new_evidence()})
-    won = hs.decision()
-    assert won is not None and won.node is None

@@ -15,10 +15,9 @@ node is new, one of the open candidate nodes (a loop closure), or ambiguous:
 3. **Scan layer** (:mod:`~hsslam.associate.scan`): trimmed chi-square test of the arrival scan
    against the stored scan under the hypothesised heading, with a fitted small sensor offset.
 
-Ambiguity (the paper counts it as a failure) is deferred by :class:`HypothesisSet`
-(:mod:`~hsslam.associate.hypotheses`): a provisional node whose hypotheses (new, or each
-passing match) are re-scored as later traversals test their predictions, until a likelihood
-ratio decides. Everything here is pure: nothing mutates the backend or the map belief.
+Ambiguity (the paper counts it as a failure) is the SLAM's to resolve: every hypothesis that
+passed the scan layer (``Decision.scanned``) becomes a map hypothesis of its own
+(:mod:`hsslam.slam.tracker`), re-scored as later traversals test its predictions. Everything here is pure: nothing mutates the backend or the map belief.
 """
 
 from hsslam.associate.covariance import (
@@ -33,7 +32,6 @@ from hsslam.associate.deterministic import (
     deterministic_alignments,
     heading_variance,
 )
-from hsslam.associate.hypotheses import HypothesisKey, HypothesisSet, Track
 from hsslam.associate.mlda import DEFAULT_GAMMA_O, DEFAULT_GAMMA_S, mlda
 from hsslam.associate.odometry import (
     GraphOdometryTest,
@@ -61,12 +59,9 @@ __all__ = [
     "Decision",
     "GraphOdometryTest",
     "Hypothesis",
-    "HypothesisKey",
-    "HypothesisSet",
     "NodeSignature",
     "OdometryTest",
     "ScanTest",
-    "Track",
     "additive_to_local",
     "angle_tolerance",
     "compose_right",

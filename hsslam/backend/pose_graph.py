@@ -1,7 +1,7 @@
 """The topological map's metric layer: one ``gtsam.Pose2`` per map node, solved by iSAM2.
 
-Frames and units: a node's pose is its frame (origin at the node, x axis along its reference
-edge direction) in the world frame, (x, y) in metres and theta in radians. A between factor
+Frames and units: a node's pose is its frame (origin at the node; the SLAM puts the x axis
+along the robot's heading at the node's first visit) in the world frame, (x, y) in metres and theta in radians. A between factor
 measures the pose of node ``j`` in the frame of node ``i`` (``x_i^-1 * x_j``). Covariances are
 3x3 in the tangent space (x, y, theta) of the measured pose, gtsam's right-perturbation
 convention; marginals are in each pose's own body frame, as gtsam gives them.

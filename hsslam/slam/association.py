@@ -109,10 +109,12 @@ class Association:
         return None if density is None else self.new_place.log_threshold(density)
 
     def _density(self, h: MapHypothesis) -> float | None:
-        lengths = [e.length for e in h.belief.edges()]
-        if not lengths:
+        """Places per m^2 per radian from the hypothesis' map (None while it is too small
+        for a hull, or has no edge)."""
+        spacing = _spacing(h)
+        if spacing is None:
             return None
-        return place_density(h.graph.estimates()[:, :2], float(np.median(lengths)))
+        return place_density(h.graph.estimates()[:, :2], spacing)
 
     # --- single-hypothesis rule -------------------------------------------------------------
     def single(self, decision: Decision) -> tuple[tuple[int, Alignment] | None, str]:
@@ -142,13 +144,17 @@ class Association:
         return None
 
     # --- multi-hypothesis rule --------------------------------------------------------------
-    def interpretations(self, h: MapHypothesis, decision: Decision) -> list[Interpretation]:
+    def interpretations(
+        self, h: MapHypothesis, decision: Decision
+    ) -> tuple[list[Interpretation], float]:
         """Every interpretation within ``hypothesis_ratio`` of the likeliest, best first
-        (matches in MLDA's order, then the new place)."""
+        (matches in MLDA's order, then the new place), and ``log lambda`` (the score of a
+        new node, see :meth:`log_place`)."""
         matches = [
             Interpretation(m.node, m.alignment, _finite(m.log_likelihood)) for m in decision.scanned
         ]
-        new = self.log_place(h)
+        log_place = self.log_place(h)
+        new = log_place
         if matches:
             f = self.new_place.look_alike if self.config.scan_test else 1.0
             new = new + math.log(f) if f > 0.0 else -math.inf
@@ -156,7 +162,7 @@ class Association:
         best = max(i.log_likelihood for i in out)
         floor = best - math.log(self.config.hypothesis_ratio)
         kept = [i for i in out if i.log_likelihood >= floor and i.log_likelihood > -math.inf]
-        return sorted(kept, key=lambda i: -i.log_likelihood)
+        return sorted(kept, key=lambda i: -i.log_likelihood), log_place
 
     def log_place(self, h: MapHypothesis) -> float:
         """``log lambda``: the log density of an unmapped place's pose (per m^2 per radian),
@@ -164,10 +170,15 @@ class Association:
         is too small for a hull)."""
         density = self._density(h)
         if density is None:
-            lengths = [e.length for e in h.belief.edges()]
-            spacing = float(np.median(lengths)) if lengths else 1.0
+            spacing = _spacing(h) or 1.0
             density = 1.0 / (spacing * spacing * 2.0 * math.pi)
         return math.log(density)
+
+
+def _spacing(h: MapHypothesis) -> float | None:
+    """The median known edge length (metres), or None without edges."""
+    lengths = [e.length for e in h.belief.edges()]
+    return float(np.median(lengths)) if lengths else None
 
 
 def _finite(value: float) -> float:

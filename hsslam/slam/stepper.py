@@ -178,15 +178,17 @@ class HypothesisStepper:
         decision: Decision,
     ) -> list[MapHypothesis]:
         index = m.t.arrival.arrival_index
+        interpretations, log_place = self.association.interpretations(h, decision)
         kept = [
             i
-            for i in self.association.interpretations(h, decision)
+            for i in interpretations
             if i.node is None or not h.belief.is_explored(i.node, i.alignment.entry_slot(index))
         ]
         if len(kept) <= 1:
             match = (kept[0].node, kept[0].alignment) if kept and kept[0].node is not None else None
             matched = self._settle(h, m, decision, match, "match" if match else "new")
-            h.score += kept[0].log_likelihood if matched else self.association.log_place(h)
+            # (log lambda of the map before the arrival: a rejected closure's new node.)
+            h.score += kept[0].log_likelihood if matched else log_place
             return [h]
         children = [c for i in kept if (c := self._child(h, m, decision, i)) is not None]
         if not children:
