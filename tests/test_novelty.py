@@ -95,21 +95,24 @@ def test_new_place_test_removes_a_match_a_look_alike_explains_better():
 
 
 def test_far_hypotheses_are_scan_tested_and_reported():
-    """The three wrong headings of a plus are certainly other places for the odometry
-    (d2 > FAR_D2); the scan of a symmetric plus passes them all, the closed T's fails."""
+    """Only nodes whose every alignment the odometry puts beyond FAR_D2 are certainly other
+    places: the three wrong headings of the matched plus are that plus turned, not another
+    place, and are not counted; a second plus far away in every alignment is tested once,
+    under its likeliest alignment, and its scan passes (the two look alike)."""
     rng = np.random.default_rng(22)
     obs, sig = _plus_case(rng)
 
     def odo(node, alignment):
-        ok = abs(math.remainder(alignment.heading - 2.0, 2 * math.pi)) < 0.1
-        return (0.5, 0.9, 0.0) if ok else (FAR_D2 + 1.0, 0.0, -60.0)
+        off = abs(math.remainder(alignment.heading - 2.0, 2 * math.pi))
+        if node == 6:
+            return (0.5, 0.9, 0.0) if off < 0.1 else (FAR_D2 + 1.0, 0.0, -60.0)
+        return (FAR_D2 + 1.0 + 100.0 * off, 0.0, -60.0)  # node 7: far in every heading
 
     kw = {"angle_tol": TOL, "sigma_range": 0.05}
     d = mlda(obs, [Candidate(6, sig)], odo, far_scan_tests=2, **kw)
-    assert d.kind == "match" and d.far_scan == (True, True)
-    d = mlda(obs, [Candidate(6, sig)], odo, far_scan_tests=5, **kw)
-    assert d.far_scan == (True, True, True)
-    assert mlda(obs, [Candidate(6, sig)], odo, **kw).far_scan == ()
-    assert (
-        mlda(obs, [Candidate(6, sig)], odo, far_scan_tests=3, use_scan=False, **kw).far_scan == ()
-    )
+    assert d.kind == "match" and d.far_scan == ()
+    both = [Candidate(6, sig), Candidate(7, sig)]
+    d = mlda(obs, both, odo, far_scan_tests=5, **kw)
+    assert d.kind == "match" and d.far_scan == (True,)
+    assert mlda(obs, both, odo, **kw).far_scan == ()
+    assert mlda(obs, both, odo, far_scan_tests=3, use_scan=False, **kw).far_scan == ()

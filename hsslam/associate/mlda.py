@@ -77,8 +77,8 @@ def _odometry_layer(
     list[tuple[Hypothesis, Candidate]], list[tuple[Hypothesis, Candidate]], list[Hypothesis]
 ]:
     """Odometry-test every hypothesis of ``det``: those with ``p > gamma_o`` (in order),
-    those rejected with ``d2 > FAR_D2`` (the far ones, for the far scan tests), and all of
-    them as tested."""
+    the certainly different places (:func:`_certainly_other_places`, for the far scan
+    tests), and all of them as tested."""
     # An odometry test may fetch what it needs for all hypotheses at once (one joint-marginal
     # query for every candidate node, see PoseGraph.joint_marginals) when it offers `prefetch`.
     prefetch = getattr(odometry, "prefetch", None)
@@ -96,9 +96,30 @@ def _odometry_layer(
         tested_all.append(tested)
         if p > gamma_o:
             odo.append((tested, by_node[hyp.node]))
-        elif d2 > FAR_D2:
-            far.append((tested, by_node[hyp.node]))
-    return odo, far, tested_all
+        far.append((tested, by_node[hyp.node]))
+    return odo, _certainly_other_places(far), tested_all
+
+
+def _certainly_other_places(
+    tested: list[tuple[Hypothesis, Candidate]],
+) -> list[tuple[Hypothesis, Candidate]]:
+    """Of every tested hypothesis, one per node whose *every* alignment the odometry puts
+    beyond ``FAR_D2`` (its likeliest alignment), nearest first.
+
+    A node with one alignment inside is not a certainly different place: its other
+    alignments are the same place turned by the node's symmetry (a + crossing seen 90
+    degrees off), whose scan test fails because of the turn, not because the place differs;
+    counting them would make different places look rarer alike than they are (on a world of
+    identical blocks the look-alike rate came out at 0.03)."""
+    best: dict[int, tuple[Hypothesis, Candidate]] = {}
+    near: set[int] = set()
+    for hyp, cand in tested:
+        if hyp.d2 <= FAR_D2:
+            near.add(hyp.node)
+        elif hyp.node not in best or hyp.d2 < best[hyp.node][0].d2:
+            best[hyp.node] = (hyp, cand)
+    out = [hc for node, hc in best.items() if node not in near]
+    return sorted(out, key=lambda hc: hc[0].d2)
 
 
 def mlda(
@@ -146,9 +167,10 @@ def mlda(
         hypothesis that passed the scan layer is kept only when its odometry log-likelihood
         exceeds it. ``None``: no such test.
     far_scan_tests
-        Scan-test up to this many hypotheses the odometry puts beyond ``FAR_D2`` (the
-        nearest of them) and report in ``Decision.far_scan`` whether each passed: evidence of
-        how alike different places look. Only with ``use_scan``.
+        Scan-test up to this many certainly different places (nodes whose every alignment
+        the odometry puts beyond ``FAR_D2``; the nearest of them, each under its likeliest
+        alignment) and report in ``Decision.far_scan`` whether each passed: evidence of how
+        alike different places look. Only with ``use_scan``.
 
     Returns
     -------
@@ -176,7 +198,6 @@ def mlda(
 
     far_scan: list[bool] = []
     if use_scan and far_scan_tests > 0:
-        far.sort(key=lambda hc: hc[0].d2)
         far_scan = [scan_p(hyp, cand) > gamma_s for hyp, cand in far[:far_scan_tests]]
     passing: list[Hypothesis] = []
     for hyp, cand in odo:
