@@ -57,7 +57,7 @@ from hsslam.backend import PoseGraph
 from hsslam.backend.records import FactorKind
 from hsslam.config import SLAMConfig
 from hsslam.eval.metrics import evaluate_run
-from hsslam.pipeline import MAX_TRAVERSALS_PER_EDGE, WorldSpec, build_world, slam_for
+from hsslam.pipeline import WorldSpec, build_world, slam_for
 from hsslam.robot import RobotParams, Simulator
 from hsslam.slam import HSSLAM, SLAMError
 
@@ -98,7 +98,7 @@ def drive(
     params = RobotParams.from_uncertainty(UNCERTAINTY, gvg)
     sim = Simulator(grid, gvg, params, seed=SEED)
     slam = slam_for(params, config, grid.resolution)
-    limit = MAX_TRAVERSALS_PER_EDGE * len(gvg.edges)
+    limit = config.limits.traversals_per_edge * len(gvg.edges)
     start_node = sim.node
     truths: list[int] = []
     status = "complete"

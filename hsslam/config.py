@@ -1,4 +1,15 @@
-"""Configuration of the SLAM pipeline (pydantic), loadable from YAML.
+"""Configuration of the SLAM pipeline (pydantic), loadable from YAML, in sections.
+
+``SLAMConfig`` has one section per part: ``exploration`` (the strategy and the separating
+moves), ``association`` (MLDA's thresholds, the new-place test, the single and the
+multi-hypothesis rules, the scan model), ``backend`` (closures, iSAM2, the factor floor),
+``calibration`` (the PC-method's schedule), ``naive`` (the variants the benchmarks compare
+against) and ``limits`` (when the pipeline stops a run; the SLAM does not read them).
+
+Flat files (every setting at the top level, as hsslam wrote them before the sections, and as
+the run log in ``data/`` holds them) still load: :func:`migrate_flat` moves each known flat key
+into its section, so ``SLAMConfig(gamma_o=1e-4)`` and ``with_overrides(strategy="dfs")`` work
+too. Errors name the sectioned field (``association.gamma_o``).
 
 Derived defaults are filled in by :meth:`SLAMConfig.resolved_angle_tolerance` (from the
 sensor's angular noise) and :meth:`SLAMConfig.resolved_closure_chi2` (from ``gamma_o``), and
@@ -12,7 +23,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from hsslam.errors import ConfigError
 
@@ -30,31 +41,62 @@ class Strategy(StrEnum):
     DFS_NEAREST = "dfs_nearest"
 
 
-class SLAMConfig(BaseModel):
-    """Settings of :class:`hsslam.slam.HSSLAM`.
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
+
+
+def _finite(value: float | None) -> float | None:
+    if value is not None and value != value:  # NaN
+        raise ValueError("must be a finite number")
+    return value
+
+
+class ExplorationConfig(_Section):
+    """How the robot chooses its moves.
 
     Attributes
     ----------
     strategy
-        ``rnna`` (the paper's robust node navigation), ``rnna_compact`` (RNNA that prefers the
-        oldest of the nearly-closest open nodes), ``dfs`` (the paper's depth-first baseline)
-        or ``dfs_nearest``.
+        ``rnna`` (breadth-first per node, ties between open nodes within a quarter of the
+        median edge to the oldest), ``rnna_paper`` (the paper's literal closest open node),
+        ``rnna_compact`` (slack 1.5), ``dfs`` (the paper's depth-first baseline) or
+        ``dfs_nearest``.
+    separating_moves
+        While several map hypotheses are alive, drive (from a closed node) to the nearest
+        place where the best and the runner-up disagree about an edge, instead of the
+        strategy's next open node (:mod:`hsslam.slam.separation`).
+    """
+
+    strategy: Strategy = Strategy.RNNA
+    separating_moves: bool = True
+
+
+class AssociationConfig(_Section):
+    """MLDA and what the SLAM makes of its result.
+
+    Attributes
+    ----------
     gamma_o
-        Odometry-probability threshold: a candidate passes when the chi-square p-value (3 degrees
-        of freedom) of its Mahalanobis distance exceeds it. 1e-6 (d2 < 30.7): at 20 % odometry
-        uncertainty the gate's tails are heavier than chi-square, and with 1e-3 two of ten
-        default worlds lost a true closure after ~800 arrivals and broke (seeds 4 and 6 of
+        Odometry-probability threshold: a candidate passes when the chi-square p-value (3
+        degrees of freedom) of its Mahalanobis distance exceeds it. 1e-6 (d2 < 30.7): at 20 %
+        odometry uncertainty the gate's tails are heavier than chi-square, and with 1e-3 two of
+        ten default worlds lost a true closure after ~800 arrivals and broke (seeds 4 and 6 of
         ``hsslam sweep --uncertainty 0.2 --strategy rnna --seeds 10``); the scan layer removes
         the wrong candidates the wider gate lets in.
     gamma_s
         Scan-probability threshold.
     angle_tolerance
-        Largest edge-angle residual (radians) of the deterministic test; ``None`` derives it as
-        ``angle_sigmas * sqrt(2) * sensor angle noise``.
+        Largest edge-angle residual (radians) of the deterministic test; ``None`` derives it
+        as ``angle_sigmas * sqrt(2) * sensor angle noise``.
     angle_sigmas
         Sigmas of angular noise allowed by the derived tolerance.
     scan_test
         Whether to run the scan layer at all.
+    scan_cells
+        The scan test's range noise is the sensor's and this many map cells in quadrature:
+        the simulated scan is cast on a grid, so a wall seen from two headings is sampled at
+        different points of its cell staircase (on the 2 m default world, sensor noise alone
+        rejects a third of true revisits).
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
@@ -63,22 +105,6 @@ class SLAMConfig(BaseModel):
         used.
     far_scan_tests
         Such tests per arrival.
-    calibration
-        Re-calibrate odometry with the PC-method when RNNA completes a longer round trip.
-    calibration_min_round_trips
-        Round trips needed before the first calibration.
-    calibration_noise_round_trips
-        Round trips needed before the PC-method's random-error estimate (k_R, k_L) replaces
-        the prior one; fewer give too noisy an estimate of a variance.
-    closure_chi2
-        Undo a closure when, once the graph is re-optimised, it has raised the graph's
-        chi-square (twice gtsam's error) by more than this; ``None`` derives it as twice the
-        odometry gate ``chi2.isf(gamma_o, 3)``. The gate tests the closure against the
-        linearised prediction; this catches the closures that only fail once the nonlinear
-        optimum moves.
-    closure_iterations
-        Extra iSAM2 updates after a loop closure, so that the estimate converges before the next
-        association reads it.
     multi_hypothesis
         Keep every interpretation of an arrival that passed MLDA (several matches, or a match
         and a new place that looks the same) as a map hypothesis of its own, scored by its
@@ -92,63 +118,180 @@ class SLAMConfig(BaseModel):
         interpretation of one arrival is not kept when the best is this much likelier).
     max_hypotheses
         The most hypotheses alive at once; the least likely beyond it are dropped.
-    separating_moves
-        While several hypotheses are alive, drive (from a closed node) to the nearest place
-        where the best and the runner-up disagree about an edge, instead of the strategy's
-        next open node (:mod:`hsslam.slam.separation`).
+    scan_near_miss
+        Multi-hypothesis: where places look alike (a look-alike rate above 0), a match that
+        passed the odometry and failed the scan test with ``p_scan`` above this fraction of
+        ``gamma_s`` is still an interpretation, scored down by ``log(p_scan / gamma_s)``
+        (1 turns this off; :meth:`hsslam.slam.association.Association.interpretations`).
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
         new node, counted ``ambiguous``).
     defer_ratio
         Likelihood ratio at which the single rule takes the likeliest of several.
+    """
+
+    gamma_o: float = Field(1e-6, gt=0.0, lt=1.0)
+    gamma_s: float = Field(0.001, ge=0.0, lt=1.0)
+    angle_tolerance: float | None = Field(None, gt=0.0, lt=3.2)
+    angle_sigmas: float = Field(4.0, gt=0.0)
+    scan_test: bool = True
+    scan_cells: float = Field(0.25, ge=0.0)
+    new_place_test: bool = True
+    new_place_min_tests: int = Field(10, ge=1)
+    far_scan_tests: int = Field(3, ge=0)
+    multi_hypothesis: bool = True
+    hypothesis_ratio: float = Field(1e4, gt=1.0)
+    max_hypotheses: int = Field(8, ge=1)
+    scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
+    defer_ambiguous: bool = True
+    defer_ratio: float = Field(100.0, gt=1.0)
+
+    _check = field_validator("gamma_o", "gamma_s", "angle_tolerance", "angle_sigmas")(_finite)
+
+
+class BackendConfig(_Section):
+    """The pose graph.
+
+    Attributes
+    ----------
+    closure_chi2
+        Undo a closure when, once the graph is re-optimised, it has raised the graph's
+        chi-square (twice gtsam's error) by more than this; ``None`` derives it as twice the
+        odometry gate ``chi2.isf(gamma_o, 3)``. The gate tests the closure against the
+        linearised prediction; this catches the closures that only fail once the nonlinear
+        optimum moves.
+    closure_iterations
+        Extra iSAM2 updates after a loop closure, so that the estimate converges before the
+        next association reads it.
     relinearize_threshold, relinearize_skip
         iSAM2 relinearisation. The odometry gate reads marginals at iSAM2's linearisation
         point; with gtsam's defaults (0.1, every 10th update) that point lags the estimate
         after a closure or a re-calibration, the gate passes closures that the optimum then
         rejects, and true closures were lost (a 1500 m world at u = 0.1 with unknown
         systematic error: 24 % of associations correct with the defaults, 100 % with these).
-    candidates
-        ``open`` (open nodes with a compatible unexplored slot) or ``all`` (every mapped node:
-        the naive variant the benchmarks compare against).
-    batch_backend
-        Re-optimise with batch Levenberg-Marquardt after each closure instead of iSAM2 (the
-        naive variant).
+    floor_cells, floor_heading
+        A floor (map cells, radians; at least the robot's own) added in quadrature to every
+        factor's covariance, for the errors outside the wheel model: each node's stored edge
+        angles are one noisy measurement shared by every later visit, and the meet point is
+        known to a cell. Without it u = 0 lost three revisits in four (800 m world: 26 %
+        correct with a 1 mm / 1e-5 rad floor, 100 % with a quarter cell and 5 mrad, and
+        unchanged at u = 0.02 and 0.2).
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
-
-    strategy: Strategy = Strategy.RNNA
-    gamma_o: float = Field(1e-6, gt=0.0, lt=1.0)
-    gamma_s: float = Field(0.001, ge=0.0, lt=1.0)
-    angle_tolerance: float | None = Field(None, gt=0.0, lt=3.2)
-    angle_sigmas: float = Field(4.0, gt=0.0)
-    scan_test: bool = True
-    new_place_test: bool = True
-    new_place_min_tests: int = Field(10, ge=1)
-    far_scan_tests: int = Field(3, ge=0)
-    calibration: bool = True
-    calibration_min_round_trips: int = Field(3, ge=1)
-    calibration_noise_round_trips: int = Field(30, ge=2)
     closure_chi2: float | None = Field(None, gt=0.0)
     closure_iterations: int = Field(2, ge=0)
-    multi_hypothesis: bool = True
-    hypothesis_ratio: float = Field(1e4, gt=1.0)
-    max_hypotheses: int = Field(8, ge=1)
-    separating_moves: bool = True
-    defer_ambiguous: bool = True
-    defer_ratio: float = Field(100.0, gt=1.0)
     relinearize_threshold: float = Field(0.01, ge=0.0)
     relinearize_skip: int = Field(1, ge=1)
+    floor_cells: float = Field(0.25, ge=0.0)
+    floor_heading: float = Field(0.005, ge=0.0)
+
+    _check = field_validator("closure_chi2")(_finite)
+
+
+class CalibrationConfig(_Section):
+    """The PC-method's schedule.
+
+    Attributes
+    ----------
+    enabled
+        Re-calibrate odometry with the PC-method when RNNA completes a longer round trip.
+    min_round_trips
+        Round trips needed before the first calibration.
+    noise_round_trips
+        Round trips needed before the PC-method's random-error estimate (k_R, k_L) replaces
+        the prior one; fewer give too noisy an estimate of a variance.
+    """
+
+    enabled: bool = True
+    min_round_trips: int = Field(3, ge=1)
+    noise_round_trips: int = Field(30, ge=2)
+
+
+class NaiveConfig(_Section):
+    """The naive variants the benchmarks compare against.
+
+    Attributes
+    ----------
+    candidates
+        ``open`` (open nodes with a compatible unexplored slot) or ``all`` (every mapped
+        node).
+    batch_backend
+        Re-optimise with batch Levenberg-Marquardt after each closure instead of iSAM2.
+    """
+
     candidates: Literal["open", "all"] = "open"
     batch_backend: bool = False
 
-    @field_validator("gamma_o", "gamma_s", "angle_tolerance", "angle_sigmas", "closure_chi2")
+
+class LimitsConfig(_Section):
+    """When the pipeline stops a run (the harness knows the world; the SLAM never reads
+    these).
+
+    Attributes
+    ----------
+    traversals_per_edge
+        A run stops after this many traversals per GVG edge even if nodes are still open (a
+        map broken by a wrong association can make the strategy wander for ever).
+    map_growth
+        A run also stops once the map holds this many times the world's GVG nodes (it is
+        then certainly wrong). Success rates of runs stopped here count the associations up
+        to the stop; ``first_error`` and ``clean_fraction`` do not depend on it (default
+        world, DFS at u = 0.3: 1.1 s per arrival at 390 mapped nodes without it).
+    """
+
+    traversals_per_edge: int = Field(12, ge=1)
+    map_growth: float = Field(1.5, gt=1.0)
+
+
+#: Where each setting of the flat (pre-section) layout lives now: flat name -> (section, field).
+FLAT_KEYS: dict[str, tuple[str, str]] = {
+    "strategy": ("exploration", "strategy"),
+    "separating_moves": ("exploration", "separating_moves"),
+    **{name: ("association", name) for name in AssociationConfig.model_fields},
+    **{name: ("backend", name) for name in BackendConfig.model_fields},
+    "calibration": ("calibration", "enabled"),
+    "calibration_min_round_trips": ("calibration", "min_round_trips"),
+    "calibration_noise_round_trips": ("calibration", "noise_round_trips"),
+    "candidates": ("naive", "candidates"),
+    "batch_backend": ("naive", "batch_backend"),
+}
+
+
+def migrate_flat(data: dict[str, Any]) -> dict[str, Any]:
+    """A settings mapping with every flat key moved into its section (a flat key wins over
+    the same setting given in its section); sectioned mappings pass unchanged, unknown keys
+    stay where they are (and fail validation, naming them)."""
+    out: dict[str, Any] = {}
+    flat: list[tuple[str, str, Any]] = []
+    for key, value in data.items():
+        if key in FLAT_KEYS and not (key == "calibration" and isinstance(value, dict)):
+            flat.append((*FLAT_KEYS[key], value))
+        else:
+            out[key] = dict(value) if isinstance(value, dict) else value
+    for section, name, value in flat:
+        target = out.setdefault(section, {})
+        if isinstance(target, dict):
+            target[name] = value
+    return out
+
+
+class SLAMConfig(BaseModel):
+    """Settings of :class:`hsslam.slam.HSSLAM`, in sections (see the module docstring)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
+
+    exploration: ExplorationConfig = Field(default_factory=ExplorationConfig)
+    association: AssociationConfig = Field(default_factory=AssociationConfig)
+    backend: BackendConfig = Field(default_factory=BackendConfig)
+    calibration: CalibrationConfig = Field(default_factory=CalibrationConfig)
+    naive: NaiveConfig = Field(default_factory=NaiveConfig)
+    limits: LimitsConfig = Field(default_factory=LimitsConfig)
+
+    @model_validator(mode="before")
     @classmethod
-    def _finite(cls, value: float | None) -> float | None:
-        if value is not None and value != value:  # NaN
-            raise ValueError("must be a finite number")
-        return value
+    def _migrate(cls, data: Any) -> Any:
+        return migrate_flat(data) if isinstance(data, dict) else data
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> SLAMConfig:
@@ -179,9 +322,15 @@ class SLAMConfig(BaseModel):
             ) from None
 
     def with_overrides(self, **overrides: Any) -> SLAMConfig:
-        """A copy with some fields changed, validated."""
+        """A copy with some settings changed (flat names, as on the command line, or whole
+        sections), validated; ``None`` values are ignored."""
         data = self.model_dump()
-        data.update({k: v for k, v in overrides.items() if v is not None})
+        changes = migrate_flat({k: v for k, v in overrides.items() if v is not None})
+        for key, value in changes.items():
+            if isinstance(value, dict) and isinstance(data.get(key), dict):
+                data[key] = {**data[key], **value}
+            else:
+                data[key] = value
         return SLAMConfig.from_dict(data)
 
     def to_yaml(self, path: str | Path) -> Path:
@@ -191,15 +340,16 @@ class SLAMConfig(BaseModel):
         return path
 
     def resolved_closure_chi2(self) -> float:
-        """The largest chi-square increase a closure may cause (see ``closure_chi2``)."""
-        if self.closure_chi2 is not None:
-            return self.closure_chi2
+        """The largest chi-square increase a closure may cause (see ``backend.closure_chi2``)."""
+        if self.backend.closure_chi2 is not None:
+            return self.backend.closure_chi2
         from scipy.stats import chi2
 
-        return 2.0 * float(chi2.isf(self.gamma_o, 3))
+        return 2.0 * float(chi2.isf(self.association.gamma_o, 3))
 
     def resolved_angle_tolerance(self, sensor_angle_sigma: float) -> float:
         """The deterministic test's angle tolerance (radians) for a sensor's angular noise."""
-        if self.angle_tolerance is not None:
-            return self.angle_tolerance
-        return max(self.angle_sigmas * 2**0.5 * sensor_angle_sigma, 1e-3)
+        a = self.association
+        if a.angle_tolerance is not None:
+            return a.angle_tolerance
+        return max(a.angle_sigmas * 2**0.5 * sensor_angle_sigma, 1e-3)

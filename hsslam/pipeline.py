@@ -37,19 +37,6 @@ from hsslam.robot.records import Traversal
 from hsslam.slam import HSSLAM, SLAMError, SLAMReport
 from hsslam.world import OccupancyGrid, hse, load_map
 
-#: A run stops after this many traversals per GVG edge even if nodes are still open (a map
-#: broken by a wrong association can make the strategy wander for ever).
-MAX_TRAVERSALS_PER_EDGE = 12
-
-#: A run also stops once the map holds this many times the world's GVG nodes (it is then
-#: certainly wrong: a correct map has exactly the world's nodes). Missed matches duplicate the
-#: world again and again, every arrival tests hundreds of open nodes, and a broken run would
-#: take many minutes to reach the traversal limit (default world, DFS at u = 0.3: 1.1 s per
-#: arrival at 390 mapped nodes). Success rates of runs stopped here count the associations up
-#: to the stop; ``first_error`` and ``clean_fraction`` do not depend on this bound. The harness
-#: knows the world; the SLAM does not read this.
-MAX_MAP_GROWTH = 1.5
-
 
 def map_reference(path: Path) -> dict[str, Any]:
     """A run log's reference to a map: its path and the SHA-256 of the yaml and of the image
@@ -205,20 +192,12 @@ def build_world(spec: WorldSpec) -> tuple[OccupancyGrid, GVG]:
 def slam_for(params: RobotParams, config: SLAMConfig, map_resolution: float = 0.0) -> HSSLAM:
     """The SLAM as the robot's owner would set it up: nominal wheelbase, no systematic error
     believed (it is estimated by the PC-method when present), the random-error coefficients
-    of the odometry preset known (the paper's assumption).
-
-    The simulated scan is cast on a grid, so a wall seen from two headings is sampled at
-    different points of its cell staircase: the scan test's range noise is the sensor's and
-    a quarter cell in quadrature (on the 2 m default world, sensor noise alone rejects a third
-    of true revisits; see the closing note of the end-to-end issue)."""
-    # The wheel model is not the only error: each node's stored edge angles are one noisy
-    # measurement shared by every later visit (correlated heading errors the factors treat as
-    # independent), and the meet point is known to a cell. Without a floor for these, u = 0
-    # lost three revisits in four (800 m world: 26 % correct with a 1 mm / 1e-5 rad floor,
-    # 100 % with a quarter cell and 5 mrad, and unchanged at u = 0.02 and 0.2).
+    of the odometry preset known (the paper's assumption), the factor floor
+    (``backend.floor_cells``, ``backend.floor_heading``) and the scan test's cell term
+    (``association.scan_cells``) on this map's resolution."""
     floor = (
-        max(params.cov_floor[0], 0.25 * map_resolution),
-        max(params.cov_floor[1], 0.005),
+        max(params.cov_floor[0], config.backend.floor_cells * map_resolution),
+        max(params.cov_floor[1], config.backend.floor_heading),
     )
     model = OdometryModel(
         wheelbase=params.wheelbase,
@@ -227,7 +206,7 @@ def slam_for(params: RobotParams, config: SLAMConfig, map_resolution: float = 0.
         k_l=params.k_l,
         floor=floor,
     )
-    scan_sigma = math.hypot(params.range_sigma, 0.25 * map_resolution)
+    scan_sigma = math.hypot(params.range_sigma, config.association.scan_cells * map_resolution)
     return HSSLAM(config, model, angle_sigma=params.angle_sigma, range_sigma=scan_sigma)
 
 
@@ -271,7 +250,8 @@ def run(
     start_node = sim.node
     traversals: list[Traversal] = []
     status = "complete"
-    limit = MAX_TRAVERSALS_PER_EDGE * len(gvg.edges)
+    limit = config.limits.traversals_per_edge * len(gvg.edges)
+    growth = config.limits.map_growth
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     log = (
@@ -291,8 +271,8 @@ def run(
             if len(traversals) >= limit:
                 status = "step_limit"
                 break
-            if len(slam.belief) > MAX_MAP_GROWTH * len(gvg):
-                status = f"diverged: the map grew past {MAX_MAP_GROWTH} x the world's nodes"
+            if len(slam.belief) > growth * len(gvg):
+                status = f"diverged: the map grew past {growth:g} x the world's nodes"
                 break
             t = sim.traverse(move)
             if log is not None:

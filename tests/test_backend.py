@@ -8,7 +8,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.stats import chi2 as chi2_dist
 
@@ -577,6 +577,7 @@ def test_indeterminate_with_qr_too_restores_graph_and_names_node(monkeypatch):
 
 
 @settings(max_examples=25, deadline=None)
+@example(seed=42401008, tx=0.0, ty=0.0, tt=1.0)
 @given(
     seed=st.integers(min_value=0, max_value=2**32 - 1),
     tx=st.floats(min_value=-100.0, max_value=100.0),
@@ -597,7 +598,9 @@ def test_rigid_world_transform_moves_estimates_and_keeps_body_frame_quantities(s
         for k, d in enumerate(deltas, start=1):
             g.add_node(k, k - 1, d, ODO_COV)
         g.add_between(0, 5, closure, ODO_COV)
-        g.update(5)
+        # A random closure can be far from the chain's end: enough Gauss-Newton steps that
+        # both frames reach the optimum (5 left seed 42401008, tt = 1 short of it).
+        g.update(30)
         graphs.append(g)
     a, b = graphs
     world = gtsam.Pose2(tx, ty, tt)

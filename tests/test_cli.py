@@ -88,7 +88,7 @@ def test_run_and_replay_commands(tmp_path, capsys):
         (("run", "--uncertainty", "nan", "--out", "X"), 1, "option '--uncertainty'"),
         (("run", "--systematic", "1.02", "--out", "X"), 1, "option '--systematic'"),
         (("run", "--systematic", "a,b", "--out", "X"), 1, "option '--systematic'"),
-        (("run", "--strategy", "bfs", "--out", "X"), 1, "field 'strategy'"),
+        (("run", "--strategy", "bfs", "--out", "X"), 1, "field 'exploration.strategy'"),
         (("run", "--map", "missing.yaml", "--out", "X"), 1, "missing.yaml: map yaml not found"),
         (("run", "--nodes", "2", "--out", "X"), 1, "option 'nodes'"),
         (("run", "--nodes", "many", "--out", "X"), 2, "Invalid value for '--nodes'"),
@@ -117,7 +117,7 @@ def test_bad_config_file_and_garbage_log(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("gamma_o: 7\n")
     code, _, err = _run(capsys, "run", "--config", bad, "--out", tmp_path / "o")
-    assert code == 1 and f"{bad}: field 'gamma_o'" in err
+    assert code == 1 and f"{bad}: field 'association.gamma_o'" in err
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"\x00not an mcap file at all" * 10)
     code, _, err = _run(capsys, "replay", junk, "--out", tmp_path / "o")

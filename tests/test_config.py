@@ -14,7 +14,7 @@ from hsslam.errors import ConfigError
 
 def test_defaults_and_yaml_round_trip(tmp_path):
     cfg = SLAMConfig()
-    assert cfg.strategy is Strategy.RNNA and cfg.calibration
+    assert cfg.exploration.strategy is Strategy.RNNA and cfg.calibration.enabled
     back = SLAMConfig.from_yaml(cfg.to_yaml(tmp_path / "config.yaml"))
     assert back == cfg
 
@@ -28,17 +28,20 @@ def test_defaults_and_yaml_round_trip(tmp_path):
 def test_round_trip_any_valid_values(tmp_path_factory, gamma_o, gamma_s, strategy, calibration):
     cfg = SLAMConfig(gamma_o=gamma_o, gamma_s=gamma_s, strategy=strategy, calibration=calibration)
     back = SLAMConfig.from_yaml(cfg.to_yaml(tmp_path_factory.mktemp("c") / "c.yaml"))
-    assert back == cfg and back.gamma_o == gamma_o
+    assert back == cfg and back.association.gamma_o == gamma_o
 
 
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("gamma_o: 2\n", "field 'gamma_o'.*got 2"),
-        ("gamma_o: .nan\n", "field 'gamma_o'"),
-        ("strategy: bfs\n", "field 'strategy'.*'bfs'"),
+        ("gamma_o: 2\n", "field 'association.gamma_o'.*got 2"),
+        ("gamma_o: .nan\n", "field 'association.gamma_o'"),
+        ("association:\n  gamma_o: 2\n", "field 'association.gamma_o'.*got 2"),
+        ("strategy: bfs\n", "field 'exploration.strategy'.*'bfs'"),
         ("no_such_option: 1\n", "field 'no_such_option'"),
-        ("calibration_min_round_trips: 0\n", "field 'calibration_min_round_trips'"),
+        ("association:\n  no_such_option: 1\n", "field 'association.no_such_option'"),
+        ("calibration_min_round_trips: 0\n", "field 'calibration.min_round_trips'"),
+        ("association: 3\n", "field 'association'"),
         ("- 1\n", "expected a mapping"),
         ("a: [\n", "not valid YAML"),
     ],
@@ -58,9 +61,76 @@ def test_missing_file(tmp_path):
 
 def test_overrides_and_derived_tolerance():
     cfg = SLAMConfig().with_overrides(gamma_o=0.05, strategy="dfs", calibration=None)
-    assert cfg.gamma_o == 0.05 and cfg.strategy is Strategy.DFS and cfg.calibration
+    assert cfg.association.gamma_o == 0.05 and cfg.exploration.strategy is Strategy.DFS
+    assert cfg.calibration.enabled
     sigma = math.radians(1.0)
     assert cfg.resolved_angle_tolerance(sigma) == pytest.approx(4.0 * math.sqrt(2) * sigma)
     assert SLAMConfig(angle_tolerance=0.2).resolved_angle_tolerance(sigma) == 0.2
     with pytest.raises(ConfigError):
         SLAMConfig().with_overrides(gamma_s=-1.0)
+
+
+FLAT_FILE = """\
+strategy: dfs
+gamma_o: 1.0e-05
+gamma_s: 0.002
+calibration: false
+calibration_min_round_trips: 5
+closure_iterations: 3
+candidates: all
+batch_backend: true
+multi_hypothesis: false
+"""
+
+
+def test_a_flat_file_migrates_into_its_sections(tmp_path):
+    path = tmp_path / "flat.yaml"
+    path.write_text(FLAT_FILE)
+    cfg = SLAMConfig.from_yaml(path)
+    assert cfg.exploration.strategy is Strategy.DFS
+    assert (cfg.association.gamma_o, cfg.association.gamma_s) == (1e-5, 0.002)
+    assert cfg.association.multi_hypothesis is False
+    assert (cfg.calibration.enabled, cfg.calibration.min_round_trips) == (False, 5)
+    assert cfg.calibration.noise_round_trips == 30  # untouched: the default
+    assert cfg.backend.closure_iterations == 3
+    assert (cfg.naive.candidates, cfg.naive.batch_backend) == ("all", True)
+    # Written back, it is sectioned, and reads back equal.
+    back = SLAMConfig.from_yaml(cfg.to_yaml(tmp_path / "sectioned.yaml"))
+    assert back == cfg
+    assert "exploration:" in (tmp_path / "sectioned.yaml").read_text()
+    assert "gamma_o" not in (tmp_path / "sectioned.yaml").read_text().split("association:")[0]
+
+
+def test_the_shipped_log_config_migrates(tmp_path):
+    # data/small_run's header holds the flat config it was run with.
+    from hsslam.logs import read_run_log
+
+    from .helpers import ROOT
+
+    log = read_run_log(ROOT / "data" / "small_run" / "run.mcap")
+    stored = log.header.extra["config"]
+    assert "gamma_o" in stored  # flat
+    cfg = SLAMConfig.from_dict(stored, source="log")
+    assert cfg.association.gamma_o == stored["gamma_o"]
+    assert cfg.exploration.strategy.value == stored["strategy"]
+
+
+def test_overrides_keep_the_rest_of_a_section():
+    cfg = SLAMConfig(calibration_min_round_trips=5).with_overrides(calibration=False)
+    assert (
+        cfg.calibration
+        == SLAMConfig(calibration={"enabled": False, "min_round_trips": 5}).calibration
+    )
+    # A flat key wins over the same setting given in its section.
+    both = SLAMConfig.from_dict({"association": {"gamma_o": 0.1}, "gamma_o": 0.2})
+    assert both.association.gamma_o == 0.2
+
+
+@given(st.sampled_from(sorted(__import__("hsslam.config", fromlist=["FLAT_KEYS"]).FLAT_KEYS)))
+def test_every_flat_key_lands_in_its_section(key):
+    from hsslam.config import FLAT_KEYS
+
+    section, name = FLAT_KEYS[key]
+    default = getattr(getattr(SLAMConfig(), section), name)
+    migrated = SLAMConfig.from_dict({key: default})
+    assert migrated == SLAMConfig()

@@ -120,7 +120,7 @@ def test_replay_with_a_strict_gate_is_different_and_consistent(small_run, tmp_pa
     assert sum(a.values()) == sum(r["through_unexplored"] == "true" for r in rows)
     assert s["mapped_nodes"] == 1 + sum(r["outcome"] == "new" for r in rows)
     assert s["mapped_nodes"] > s["gvg_nodes"]
-    assert SLAMConfig.from_yaml(tmp_path / "config.yaml").gamma_o == 0.9
+    assert SLAMConfig.from_yaml(tmp_path / "config.yaml").association.gamma_o == 0.9
 
 
 def test_log_cut_in_half_replays_up_to_the_cut(small_run, tmp_path):

@@ -59,7 +59,7 @@ class Parts:
         self.config = config
         self.frontend = ArrivalFrontend(ANGLE_SIGMA)
         self.association = Association(
-            config, self.frontend, 0.05, NewPlaceModel(config.new_place_min_tests)
+            config, self.frontend, 0.05, NewPlaceModel(config.association.new_place_min_tests)
         )
         self.backend = MapBackEnd(self.frontend, config.resolved_closure_chi2(), 2, False)
         self.stepper = HypothesisStepper(config, self.frontend, self.association, self.backend)

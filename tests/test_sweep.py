@@ -117,8 +117,8 @@ def test_run_spec_is_picklable_and_rebuilds_its_config():
     again = pickle.loads(pickle.dumps(run))
     assert again == run
     cfg = again.config()
-    assert cfg.strategy.value == "rnna"
-    assert cfg.gamma_o == 0.01
+    assert cfg.exploration.strategy.value == "rnna"
+    assert cfg.association.gamma_o == 0.01
     assert '"gamma_o":0.01' in run.key
 
 

@@ -18,7 +18,7 @@ candidate is accepted when it falls inside the gate ``d2 < chi2.isf(gamma_o, 3)`
 paper's scale (about 240 closures per run) ``gamma_o = 0.01`` would miss about 2.4 closures per
 run, while going from 0.01 to 1e-4 only widens the gate from 3.4 to 4.6 sigma. So the default is
 ``gamma_o = 1e-4`` here (0.02 expected misses per run, and some margin for first-order
-covariances at 20 % odometry noise being too small); the SLAM uses ``SLAMConfig.gamma_o =
+covariances at 20 % odometry noise being too small); the SLAM uses ``SLAMConfig.association.gamma_o =
 1e-6`` (about 400 closures per default run). Wrong candidates that then pass are reported as
 ambiguous; the SLAM (:mod:`hsslam.slam`) keeps every interpretation that passed the scan
 layer (``Decision.scanned``) as a map hypothesis of its own, or, with multi-hypothesis
@@ -200,17 +200,16 @@ def mlda(
     if use_scan and far_scan_tests > 0:
         far_scan = [scan_p(hyp, cand) > gamma_s for hyp, cand in far[:far_scan_tests]]
     passing: list[Hypothesis] = []
+    missed: list[Hypothesis] = []
     for hyp, cand in odo:
         if not use_scan:
             passing.append(hyp)
             continue
         p_scan = scan_p(hyp, cand)
-        if p_scan > gamma_s:
-            passing.append(
-                Hypothesis(
-                    hyp.node, hyp.alignment, hyp.d2, hyp.p_odometry, p_scan, hyp.log_likelihood
-                )
-            )
+        scored = Hypothesis(
+            hyp.node, hyp.alignment, hyp.d2, hyp.p_odometry, p_scan, hyp.log_likelihood
+        )
+        (passing if p_scan > gamma_s else missed).append(scored)
     after_scan = len(passing)
     scanned = tuple(sorted(passing, key=lambda h: h.d2))
     if log_new_place is not None:
@@ -227,7 +226,7 @@ def mlda(
     }
     seen = tuple(far_scan)
     if not passing:
-        return Decision("new", None, (), counts, seen, scanned, tuple(tested_all))
+        return Decision("new", None, (), counts, seen, scanned, tuple(tested_all), tuple(missed))
     if len(passing) == 1:
         return Decision(
             "match",
@@ -237,5 +236,8 @@ def mlda(
             seen,
             scanned,
             tuple(tested_all),
+            tuple(missed),
         )
-    return Decision("ambiguous", None, tuple(passing), counts, seen, scanned, tuple(tested_all))
+    return Decision(
+        "ambiguous", None, tuple(passing), counts, seen, scanned, tuple(tested_all), tuple(missed)
+    )

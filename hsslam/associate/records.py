@@ -169,3 +169,4 @@ class Decision:
     far_scan: tuple[bool, ...] = ()
     scanned: tuple[Hypothesis, ...] = ()
     tested: tuple[Hypothesis, ...] = ()
+    scan_missed: tuple[Hypothesis, ...] = ()

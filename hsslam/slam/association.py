@@ -53,6 +53,7 @@ class Association:
         new_place: NewPlaceModel,
     ) -> None:
         self.config = config
+        self.cfg = config.association
         self.frontend = frontend
         self.range_sigma = float(range_sigma)
         self.angle_tol = config.resolved_angle_tolerance(frontend.angle_sigma)
@@ -69,7 +70,7 @@ class Association:
     ) -> Decision:
         """MLDA's decision for this arrival in hypothesis ``h`` (reads ``h``, changes
         nothing)."""
-        cfg = self.config
+        cfg = self.cfg
         test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
         return mlda(
             t.arrival,
@@ -88,7 +89,7 @@ class Association:
         """Open nodes with an unexplored slot the robot may have entered through (RNNA's
         point: only open nodes can be reached through an unexplored edge). The naive variant
         (``candidates="all"``) offers every mapped node with no slot restriction."""
-        if self.config.candidates == "all":
+        if self.config.naive.candidates == "all":
             return [Candidate(n, h.signatures[n], None) for n in h.belief.node_ids]
         out = []
         for node in h.belief.open_nodes():
@@ -102,7 +103,7 @@ class Association:
     def log_new_place(self, h: MapHypothesis) -> float | None:
         """``log(lambda * f)`` for MLDA's new-place test, or ``None`` while it cannot reject
         anything (off, too few tests, or ``f`` still 0: the map's density is then not needed)."""
-        cfg = self.config
+        cfg = self.cfg
         if not (cfg.new_place_test and cfg.scan_test and self.new_place.active):
             return None
         density = self._density(h)
@@ -127,7 +128,7 @@ class Association:
     def _resolve_ambiguity(self, decision: Decision) -> tuple[int, Alignment] | None:
         """The likeliest hypothesis when it beats the runner-up by ``defer_ratio``."""
         passing = decision.passing
-        if not self.config.defer_ambiguous or len(passing) < 2:
+        if not self.cfg.defer_ambiguous or len(passing) < 2:
             return None
         scores = sorted(
             (
@@ -138,7 +139,7 @@ class Association:
             for k, h in enumerate(passing)
         )
         (best, k_best), (second, _) = scores[-1], scores[-2]
-        if best - second >= math.log(self.config.defer_ratio):
+        if best - second >= math.log(self.cfg.defer_ratio):
             h = passing[k_best]
             return h.node, h.alignment
         return None
@@ -153,16 +154,42 @@ class Association:
         matches = [
             Interpretation(m.node, m.alignment, _finite(m.log_likelihood)) for m in decision.scanned
         ]
+        matches += self._near_misses(decision)
         log_place = self.log_place(h)
         new = log_place
         if matches:
-            f = self.new_place.look_alike if self.config.scan_test else 1.0
+            f = self.new_place.look_alike if self.cfg.scan_test else 1.0
             new = new + math.log(f) if f > 0.0 else -math.inf
         out = [*matches, Interpretation(None, None, new)]
         best = max(i.log_likelihood for i in out)
-        floor = best - math.log(self.config.hypothesis_ratio)
+        floor = best - math.log(self.cfg.hypothesis_ratio)
         kept = [i for i in out if i.log_likelihood >= floor and i.log_likelihood > -math.inf]
         return sorted(kept, key=lambda i: -i.log_likelihood), log_place
+
+    def _near_misses(self, decision: Decision) -> list[Interpretation]:
+        """Matches that passed the odometry and narrowly failed the scan test
+        (``p_scan > scan_near_miss * gamma_s``), kept where places are shown to look alike
+        (``f > 0``), scored with ``log(p_scan / gamma_s)`` on top of the odometry's.
+
+        Where look-alikes abound the scan says little about *which* place this is, and a
+        true revisit whose scan test falls just short of ``gamma_s`` (sensor noise, a stop
+        off the meet point) would otherwise leave "new" as the only interpretation: a
+        duplicate node that no later evidence can undo (warehouse032 at u = 0.05: a true
+        match at d2 = 3.0 with p_scan = 7.6e-4). Where scans tell places apart (``f = 0``)
+        nothing changes."""
+        cfg = self.cfg
+        if cfg.scan_near_miss >= 1.0 or self.new_place.look_alike <= 0.0:
+            return []
+        floor = cfg.scan_near_miss * cfg.gamma_s
+        return [
+            Interpretation(
+                m.node,
+                m.alignment,
+                _finite(m.log_likelihood) + math.log(m.p_scan / cfg.gamma_s),
+            )
+            for m in decision.scan_missed
+            if m.p_scan > floor
+        ]
 
     def log_place(self, h: MapHypothesis) -> float:
         """``log lambda``: the log density of an unmapped place's pose (per m^2 per radian),

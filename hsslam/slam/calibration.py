@@ -28,9 +28,9 @@ class CalibrationSchedule:
     """Collects round trips and says when the PC-method should run again."""
 
     def __init__(self, config: SLAMConfig) -> None:
-        self.enabled = config.calibration
-        self.min_round_trips = config.calibration_min_round_trips
-        self.noise_round_trips = config.calibration_noise_round_trips
+        self.enabled = config.calibration.enabled
+        self.min_round_trips = config.calibration.min_round_trips
+        self.noise_round_trips = config.calibration.noise_round_trips
         self.round_trips: list[RoundTrip] = []
         self.longest = 0.0
         self.calibrations: list[Calibration] = []

@@ -70,24 +70,26 @@ class HSSLAM:
     ) -> None:
         self.config = config
         self.odometry = odometry
-        self.new_place = NewPlaceModel(config.new_place_min_tests)
+        self.new_place = NewPlaceModel(config.association.new_place_min_tests)
         frontend = ArrivalFrontend(angle_sigma)
         self.association = Association(config, frontend, range_sigma, self.new_place)
         self.backend = MapBackEnd(
             frontend,
             config.resolved_closure_chi2(),
-            config.closure_iterations,
-            config.batch_backend,
+            config.backend.closure_iterations,
+            config.naive.batch_backend,
         )
         graph_config = PoseGraphConfig(
-            relinearize_threshold=config.relinearize_threshold,
-            relinearize_skip=config.relinearize_skip,
+            relinearize_threshold=config.backend.relinearize_threshold,
+            relinearize_skip=config.backend.relinearize_skip,
         )
-        first = MapHypothesis.empty(graph_config, make_strategy(config.strategy.value))
+        first = MapHypothesis.empty(graph_config, make_strategy(config.exploration.strategy.value))
         stepper = HypothesisStepper(config, frontend, self.association, self.backend)
         self.hypotheses = HypothesisTracker(config, stepper, first)
         self.calibration = CalibrationSchedule(config)
-        self.separation = Separation(config.separating_moves and config.multi_hypothesis)
+        self.separation = Separation(
+            config.exploration.separating_moves and config.association.multi_hypothesis
+        )
         self.observers: list[Observer] = []
         self.travel_m = 0.0
         self.step_times_s: list[float] = []

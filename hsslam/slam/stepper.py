@@ -86,7 +86,7 @@ class HypothesisStepper:
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         h.last_decision = decision
         move = _Move(t, visit, depart_slot, odo, cov)
-        if self.config.multi_hypothesis:
+        if self.config.association.multi_hypothesis:
             return self._branch(h, move, decision)
         match, outcome = self.association.single(decision)
         self._settle(h, move, decision, match, outcome)
@@ -115,7 +115,7 @@ class HypothesisStepper:
             test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
             gate = test.gate(node, alignment)
             h.score += gaussian_log_likelihood(gate.d2, gate.innovation_covariance)
-            if gate.p_value <= self.config.gamma_o:
+            if gate.p_value <= self.config.association.gamma_o:
                 h.flag = "chi2"
         self.backend.add_factor(h, t, visit, arrive, odo, cov, new_node=False)
         h.arrive(Arrival(t.step, False, "known", node), arrive, t.arrival.arrival_index)

@@ -48,8 +48,8 @@ class HypothesisTracker:
 
     def __init__(self, config: SLAMConfig, stepper: HypothesisStepper, first: MapHypothesis):
         self.stepper = stepper
-        self.log_ratio = math.log(config.hypothesis_ratio)
-        self.bound = config.max_hypotheses
+        self.log_ratio = math.log(config.association.hypothesis_ratio)
+        self.bound = config.association.max_hypotheses
         self.alive = [first]
         self.max_alive = 1
         self.commits = 0
