@@ -23,12 +23,13 @@ from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.config import SLAMConfig
 from hsslam.explore import make_strategy
 from hsslam.pipeline import WorldSpec, replay, run
+from hsslam.records import Arrival
 from hsslam.robot.records import Observation, Scan, Traversal
 from hsslam.slam import MapHypothesis, Visit
 from hsslam.slam.association import Association
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.mapping import MapBackEnd
-from hsslam.slam.stepper import HypothesisStepper
+from hsslam.slam.stepper import HypothesisStepper, _Move
 from hsslam.slam.tracker import HypothesisTracker
 
 from .helpers import ROOT
@@ -145,6 +146,28 @@ def test_a_consistent_closure_is_kept():
     assert h.graph.num_factors == factors + 1 and len(h.factors) == ledger + 1
     assert h.counts.rejected_closures == 0
     assert h.factors[-1].i == 1 and h.factors[-1].j == 2
+
+
+def test_a_self_loop_closure_adds_no_factor_and_links_the_loop():
+    """A street that leaves a crossing and comes back to it (a GVG self-loop): the relative
+    pose of a node in its own frame is the identity whatever its pose, so the closure is
+    accepted without a factor (gtsam has no between factor of a node with itself; this used
+    to raise BackendError in the sparse world, seed 1) and the loop is linked."""
+    parts = Parts(SLAMConfig())
+    h = parts.hypothesis([(10.0, 0.0)])
+    factors, ledger = h.graph.num_factors, len(h.factors)
+    t = traversal(0, 1, obs(ANGLES_A, 2))
+    match = (0, Alignment(0.0, (0, 1, 2), 0.0))
+    arrival = parts.stepper._close(
+        h,
+        _Move(t, h.visit, 1, np.zeros(3), ODO_COV),
+        match,
+        Arrival(0, True, "match", -1),
+    )
+    assert arrival is True
+    assert h.graph.num_factors == factors and len(h.factors) == ledger
+    assert h.belief.neighbour(0, 1) == (0, 2) and h.belief.neighbour(0, 2) == (0, 1)
+    assert h.arrivals[-1].map_node == 0 and h.visit.node == 0
 
 
 # --- ArrivalFrontend: the arrival heading's variance ----------------------------------------

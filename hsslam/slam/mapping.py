@@ -71,8 +71,13 @@ class MapBackEnd:
         cov: np.ndarray,
         *,
         new_node: bool,
-    ) -> FactorEntry:
-        """The traversal's factor from ``depart`` to ``arrive`` (a new pose when ``new_node``)."""
+    ) -> FactorEntry | None:
+        """The traversal's factor from ``depart`` to ``arrive`` (a new pose when ``new_node``);
+        ``None`` for a self-loop edge (a node back to itself), whose relative pose is the
+        identity whatever the node's pose, so that it constrains nothing in the graph (MLDA's
+        gate has already tested its odometry against the identity)."""
+        if not new_node and depart.node == arrive.node:
+            return None
         z, r = self.frontend.measurement(
             odo, cov, depart.heading, arrive.heading, depart.heading_var, arrive.heading_var
         )
@@ -108,6 +113,8 @@ class MapBackEnd:
         chi-square too much (then, with ``undo``, the factor is removed again)."""
         before = 2.0 * h.graph.error()
         entry = self.add_factor(h, t, depart, arrive, odo, cov, new_node=False)
+        if entry is None:  # a self-loop: nothing in the graph moves
+            return True
         if self.batch:
             h.graph.optimize()
         else:
