@@ -105,6 +105,13 @@ class AssociationConfig(_Section):
         used.
     far_scan_tests
         Such tests per arrival.
+    new_place_prior
+        Multi-hypothesis: the density that scores "a new place" against a match's
+        ``N(e; 0, S)``. ``edges``: the predictive density of the traversal's odometry learned
+        from the edges driven so far, mixed with the place density
+        (:class:`hsslam.associate.novelty.EdgePrior`); ``uniform``: the place density
+        ``lambda`` alone (a new place anywhere in the map), which favours merging a new
+        place with a look-alike by some 10 nats a move on a lattice.
     multi_hypothesis
         Keep every interpretation of an arrival that passed MLDA (several matches, or a match
         and a new place that looks the same) as a map hypothesis of its own, scored by its
@@ -139,6 +146,7 @@ class AssociationConfig(_Section):
     scan_cells: float = Field(0.25, ge=0.0)
     new_place_test: bool = True
     new_place_min_tests: int = Field(10, ge=1)
+    new_place_prior: Literal["edges", "uniform"] = "edges"
     far_scan_tests: int = Field(3, ge=0)
     multi_hypothesis: bool = True
     hypothesis_ratio: float = Field(1e4, gt=1.0)

@@ -11,7 +11,14 @@ from hypothesis import strategies as st
 from scipy.stats import beta
 
 from hsslam.associate import Candidate, mlda
-from hsslam.associate.novelty import FAR_D2, NewPlaceModel, place_density
+from hsslam.associate.novelty import (
+    FAR_D2,
+    UNIFORM_WEIGHT,
+    EdgePrior,
+    NewPlaceModel,
+    edge_frame,
+    place_density,
+)
 
 from .test_associate import PLUS_SLOTS, TOL, WORLDS, cast, observe, signature, stored_scan
 
@@ -116,3 +123,66 @@ def test_far_hypotheses_are_scan_tested_and_reported():
     assert d.kind == "match" and d.far_scan == (True,)
     assert mlda(obs, both, odo, **kw).far_scan == ()
     assert mlda(obs, both, odo, far_scan_tests=3, use_scan=False, **kw).far_scan == ()
+
+
+# --- the edge prior: where a traversal to a new place ends ----------------------------------
+
+
+@given(
+    edge=st.tuples(st.floats(-500, 500), st.floats(-500, 500), st.floats(-3.1, 3.1)),
+    direction=st.floats(-math.pi, math.pi),
+)
+def test_edge_frame_takes_out_the_turn_before_the_edge(edge, direction):
+    """The robot turns on the spot by ``direction`` and drives an edge of shape ``edge``:
+    its odometry is ``Pose2(0, 0, direction) * edge``, and :func:`edge_frame` gives the
+    shape back."""
+    import gtsam
+
+    odo = gtsam.Pose2(0.0, 0.0, direction).compose(gtsam.Pose2(*edge))
+    got = edge_frame(np.array([odo.x(), odo.y(), odo.theta()]), direction)
+    assert got[:2] == pytest.approx(edge[:2], abs=1e-6)
+    assert math.remainder(got[2] - edge[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
+def _silverman(x):
+    q75, q25 = np.percentile(x, [75, 25], axis=0)
+    h = 0.9 * np.minimum(x.std(axis=0, ddof=1), (q75 - q25) / 1.34) * len(x) ** -0.2
+    return np.diag(h * h)
+
+
+def test_edge_prior_of_gaussian_edges_is_the_convolved_gaussian():
+    """Edges drawn from ``N(mu, P)``: the kernel density at ``mu`` estimates
+    ``N(mu; mu, P + 2C + H)`` (a Gaussian convolved with Gaussian kernels). With the
+    traversal's covariance ``C = P / 2`` the estimate's relative sampling error over 4,000
+    draws is about 1.5 %; far from every edge the density is far below."""
+    rng = np.random.default_rng(3)
+    mu, p = np.array([200.0, 5.0, 0.1]), np.diag([4.0, 3.0, 0.05]) ** 2
+    c = p / 2
+    prior = EdgePrior()
+    x = rng.multivariate_normal(mu, p, 4000)
+    for sample in x:
+        prior.record(sample)
+    total = p + 2 * c + _silverman(x)
+    want = -0.5 * np.linalg.slogdet(2 * math.pi * total)[1]
+    assert prior.log_density(mu, c) == pytest.approx(want, abs=0.05)
+    assert prior.log_density(mu + np.array([40.0, 0.0, 0.0]), c) < want - 20
+
+
+def test_edge_prior_wraps_the_heading_and_waits_for_samples():
+    prior = EdgePrior(min_samples=20)
+    c = np.diag([1.0, 1.0, 0.01])
+    for k in range(19):
+        prior.record(np.array([100.0 + k % 3, 0.0, math.pi - 0.01]))
+    assert prior.log_density(np.array([100.0, 0.0, 0.0]), c) is None
+    prior.record(np.array([101.0, 0.0, math.pi - 0.01]))
+    across = prior.log_density(np.array([101.0, 0.0, -math.pi + 0.01]), c)
+    same = prior.log_density(np.array([101.0, 0.0, math.pi - 0.03]), c)
+    assert across == pytest.approx(same, abs=1e-9)  # both 0.02 rad from the samples
+
+
+def test_edge_prior_mixture_with_the_place_density():
+    assert EdgePrior.mix(None, -13.0) == -13.0
+    got = EdgePrior.mix(-4.0, -13.0)
+    want = math.log((1 - UNIFORM_WEIGHT) * math.exp(-4.0) + UNIFORM_WEIGHT * math.exp(-13.0))
+    assert got == pytest.approx(want, rel=1e-12)
+    assert EdgePrior.mix(-400.0, -13.0) == pytest.approx(math.log(UNIFORM_WEIGHT) - 13.0)

@@ -207,6 +207,48 @@ def test_an_arrival_visit_carries_the_headings_variance_into_its_factor():
     )
 
 
+# --- Association: how the multi rule scores an arrival ------------------------------------
+
+
+def _scored(f_passes: int, scanned: bool, log_edge: float | None = None):
+    """The interpretations of an arrival in a two-node map where ``f_passes`` of 100 scan
+    tests against certainly other places passed; with ``scanned`` node 1 passed MLDA with an
+    odometry log-likelihood of -5."""
+    from hsslam.associate import Decision
+    from hsslam.associate.records import Hypothesis
+
+    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    parts.association.new_place.record([True] * f_passes + [False] * (100 - f_passes))
+    h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
+    match = Hypothesis(1, Alignment(0.0, (0, 1, 2), 0.0), 1.0, 0.6, 1.0, -5.0)
+    decision = Decision("match" if scanned else "new", None, scanned=(match,) if scanned else ())
+    out, log_new = parts.association.interpretations(h, decision, log_edge)
+    return parts, h, {i.node: i.log_likelihood for i in out}, log_new
+
+
+def test_a_new_place_scores_the_same_whether_or_not_a_look_alike_passed():
+    """The scan term sits on the match (``-log f``), so "a new place" is ``log lambda`` in
+    every hypothesis alike: one where a look-alike passed, one where nothing did."""
+    parts, h, with_match, log_new = _scored(30, scanned=True)
+    f = parts.association.new_place.look_alike
+    assert 0.2 < f < 0.3
+    assert log_new == pytest.approx(parts.association.log_place(h), rel=1e-12)
+    assert with_match == {1: pytest.approx(-5.0 - math.log(f)), None: pytest.approx(log_new)}
+    _, _, without, log_new_too = _scored(30, scanned=False)
+    assert without == {None: pytest.approx(log_new)} and log_new_too == log_new
+
+
+def test_where_scans_are_unique_a_passing_scan_is_no_new_place():
+    _, _, scores, _ = _scored(0, scanned=True)
+    assert scores == {1: -5.0}
+
+
+def test_the_edge_prior_scores_the_new_place():
+    parts, h, scores, log_new = _scored(30, scanned=True, log_edge=-4.0)
+    want = math.log(0.9 * math.exp(-4.0) + 0.1 * math.exp(parts.association.log_place(h)))
+    assert log_new == pytest.approx(want) and scores[None] == pytest.approx(want)
+
+
 # --- HypothesisTracker: forks, a topology drop, a commit; ratio and bound --------------------
 
 
@@ -244,7 +286,7 @@ class _Scripted:
         self.pruned: Counter[str] = Counter()
         self.forks = 0
 
-    def advance(self, h, t, odo, cov, *, several, record):
+    def advance(self, h, t, odo, cov, *, several, record, log_edge=None):
         if not record:
             return []
         out = []

@@ -41,7 +41,7 @@ from hsslam.associate.novelty import FAR_D2
 from hsslam.associate.odometry import OdometryTest
 from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
 from hsslam.associate.scan import scan_probability
-from hsslam.robot.records import Observation
+from hsslam.robot.records import Observation, Scan
 
 DEFAULT_GAMMA_O = 1e-4
 DEFAULT_GAMMA_S = 1e-3
@@ -122,6 +122,28 @@ def _certainly_other_places(
     return sorted(out, key=lambda hc: hc[0].d2)
 
 
+class ScanCache:
+    """Scan-test p-values of one arrival's scan against stored scans, by heading: the map
+    hypotheses alive at once test mostly the same nodes under the same alignments, and a
+    scan test is MLDA's most expensive layer. Entries hold their scans, so an identity is
+    never reused; a new arrival's scan clears the cache."""
+
+    def __init__(self) -> None:
+        self._scan: Scan | None = None
+        self._p: dict[tuple[int, float], tuple[Scan, float]] = {}
+
+    def get(self, scan: Scan, key: tuple[Scan, float]) -> float | None:
+        if scan is not self._scan:
+            return None
+        hit = self._p.get((id(key[0]), key[1]))
+        return hit[1] if hit is not None and hit[0] is key[0] else None
+
+    def put(self, scan: Scan, key: tuple[Scan, float], p: float) -> None:
+        if scan is not self._scan:
+            self._scan, self._p = scan, {}
+        self._p[(id(key[0]), key[1])] = (key[0], p)
+
+
 def mlda(
     obs: Observation,
     candidates: Iterable[Candidate],
@@ -136,6 +158,7 @@ def mlda(
     use_scan: bool = True,
     log_new_place: float | None = None,
     far_scan_tests: int = 0,
+    scan_cache: ScanCache | None = None,
 ) -> Decision:
     """Associate an arrival observation with one of the candidate nodes, or with a new node.
 
@@ -187,7 +210,10 @@ def mlda(
     odo, far, tested_all = _odometry_layer(det, cands, odometry, gamma_o)
 
     def scan_p(hyp: Hypothesis, cand: Candidate) -> float:
-        return scan_probability(
+        key = (cand.signature.scan, hyp.alignment.heading)
+        if scan_cache is not None and (hit := scan_cache.get(obs.scan, key)) is not None:
+            return hit
+        p = scan_probability(
             obs.scan,
             hyp.alignment.heading,
             cand.signature.scan,
@@ -195,6 +221,9 @@ def mlda(
             sigma_offset=sigma_offset,
             sigma_heading=sigma_heading,
         )
+        if scan_cache is not None:
+            scan_cache.put(obs.scan, key, p)
+        return p
 
     far_scan: list[bool] = []
     if use_scan and far_scan_tests > 0:

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -107,4 +107,83 @@ def place_density(xy: np.ndarray, spacing: float) -> float | None:
     return len(pts) / (area + perimeter * r + math.pi * r * r) / (2.0 * math.pi)
 
 
-__all__ = ["FAR_D2", "NewPlaceModel", "place_density"]
+#: Weight of the place density ``lambda`` in :class:`EdgePrior`'s mixture: an edge unlike
+#: every edge driven so far (a new corridor shape) keeps at least a tenth of its old score.
+UNIFORM_WEIGHT = 0.1
+
+
+def edge_frame(odo: np.ndarray, direction: float) -> np.ndarray:
+    """A traversal's odometry ``(x, y, theta)`` (robot frame at departure) in the frame of
+    the departure edge, whose direction is ``direction`` (radians, robot frame): the turn on
+    the spot before the robot drives off is taken out, so the result is the edge's shape."""
+    c, s = math.cos(direction), math.sin(direction)
+    x, y, th = (float(v) for v in odo)
+    return np.array([c * x + s * y, -s * x + c * y, _wrap(th - direction)])
+
+
+@dataclass
+class EdgePrior:
+    """Where a traversal of an unexplored edge ends when it reaches a new place: the
+    predictive density of its odometry, learned from the traversals driven so far.
+
+    Why. Scored against a match's ``N(e; 0, S)``, the uniform density ``lambda`` of places
+    says "a new place could be anywhere in the map"; but the robot reached it along one edge,
+    and edges have typical shapes (a lattice's are one pitch long and straight). Against the
+    uniform density every new place paid about ``log lambda`` (-13 nats on the identical-block
+    world) while a hypothesis that had merged it with a look-alike (a copy one block over)
+    paid a known move's few nats, so a wrong merge gained some 10 nats with each later
+    arrival, and the true hypothesis was pruned (identical blocks u = 0.02, two seeds of
+    ten). The predictive density of an edge's odometry is the probability the data asks for.
+
+    Model. A kernel density over the edge-frame odometry of every traversal so far
+    (:func:`edge_frame`), each kernel ``N(x_i, 2 C + H)``: ``C`` the traversal's odometry
+    covariance (the sample and the query are both noisy) and ``H`` Silverman's per-axis
+    bandwidth (``0.9 min(sd, IQR / 1.34) n^-1/5``), mixed with the uniform density ``lambda``
+    with weight :data:`UNIFORM_WEIGHT`. Every hypothesis sees the same traversals, so the
+    density is shared. ``None`` until ``min_samples`` traversals were recorded.
+    """
+
+    min_samples: int = 20
+    _samples: list[np.ndarray] = field(default_factory=list, repr=False)
+
+    def __len__(self) -> int:
+        return len(self._samples)
+
+    def record(self, edge_odo: np.ndarray) -> None:
+        """Add one traversal's edge-frame odometry."""
+        self._samples.append(np.asarray(edge_odo, dtype=float))
+
+    def log_density(self, edge_odo: np.ndarray, cov: np.ndarray) -> float | None:
+        """``log p(odometry)`` of an edge-frame odometry with covariance ``cov`` (per m^2 per
+        radian, as ``log lambda``), without the uniform part; ``None`` while too few."""
+        if len(self._samples) < self.min_samples:
+            return None
+        from scipy.special import logsumexp
+
+        x = np.asarray(self._samples)
+        q75, q25 = np.percentile(x, [75, 25], axis=0)
+        spread = np.minimum(x.std(axis=0, ddof=1), (q75 - q25) / 1.34)
+        h = 0.9 * spread * len(x) ** -0.2
+        kernel = 2.0 * np.asarray(cov, dtype=float) + np.diag(h * h)
+        d = np.asarray(edge_odo, dtype=float) - x
+        d[:, 2] = _wrap(d[:, 2])
+        q = np.einsum("ni,ij,nj->n", d, np.linalg.inv(kernel), d)
+        sign, logdet = np.linalg.slogdet(2.0 * math.pi * kernel)
+        if sign <= 0:
+            return None
+        return float(logsumexp(-0.5 * q - 0.5 * logdet) - math.log(len(x)))
+
+    @staticmethod
+    def mix(log_edge: float | None, log_lambda: float) -> float:
+        """``log((1 - w) p_edge + w lambda)``, or ``log lambda`` without an edge density."""
+        if log_edge is None:
+            return log_lambda
+        w = UNIFORM_WEIGHT
+        return float(np.logaddexp(math.log1p(-w) + log_edge, math.log(w) + log_lambda))
+
+
+def _wrap(angle):
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+__all__ = ["FAR_D2", "UNIFORM_WEIGHT", "EdgePrior", "NewPlaceModel", "edge_frame", "place_density"]

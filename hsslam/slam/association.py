@@ -9,22 +9,35 @@ Two rules, by ``multi_hypothesis``:
   when it is ``defer_ratio`` times likelier than the runner-up; otherwise the arrival becomes a
   new node and is counted ``ambiguous``.
 - **multi**: every hypothesis that passed the scan layer, and "a new place", are
-  interpretations, each scored by the log density of its odometry: ``log N(e; 0, S)`` for a
-  match, ``log(lambda * f)`` for a new place that looks like one of them (``lambda`` the
-  density of places, ``f`` the look-alike rate of scans; ``log lambda`` when nothing passed).
-  Interpretations less likely than the best by more than ``hypothesis_ratio`` are dropped;
-  the rest become map hypotheses (:mod:`hsslam.slam.tracker`).
+  interpretations, each scored by the log-likelihood of the arrival's odometry and scan:
+  ``log N(e; 0, S) - log f`` for a match, ``log lambda`` for a new place (``lambda`` the
+  density of places, ``f`` the look-alike rate of scans). Interpretations less likely than the
+  best by more than ``hypothesis_ratio`` are dropped; the rest become map hypotheses
+  (:mod:`hsslam.slam.tracker`).
+
+  Why the scan term sits on the match. The scan of a new place passes the test against a
+  mapped node with probability ``f``, the scan of the same place with probability about 1: so
+  against the common factor ``f`` (the chance of seeing such a scan at all), a match gains
+  ``-log f`` and a new place nothing, *whether or not some node passed*. Charging ``log f`` to
+  the new place instead is the same ranking within one arrival, but not across hypotheses: a
+  hypothesis whose arrival had no look-alike candidate then got ``log lambda`` while one that
+  had a candidate got ``log(lambda f)`` for the same new place, ``-log f`` (1.8 nats at
+  ``f = 0.16``) for nothing. On the identical-block world at u = 0.2 that bias let wrong
+  hypotheses pull ahead of the true one until the ratio pruned it: 5 of 10 seeds mapped right
+  with it, the 5 that failed map right without it. Where scans are unique (``f = 0``) a
+  passing scan is the same place: the new place is then not an interpretation.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from hsslam.associate import Alignment, Candidate, Decision, mlda
-from hsslam.associate.novelty import NewPlaceModel, place_density
+from hsslam.associate.mlda import ScanCache
+from hsslam.associate.novelty import EdgePrior, NewPlaceModel, place_density
 from hsslam.config import SLAMConfig
 from hsslam.robot.records import Traversal
 from hsslam.slam.frontend import ArrivalFrontend
@@ -58,6 +71,11 @@ class Association:
         self.range_sigma = float(range_sigma)
         self.angle_tol = config.resolved_angle_tolerance(frontend.angle_sigma)
         self.new_place = new_place
+        self._scans = ScanCache()
+        # Each hypothesis' place density for the current arrival (its map does not change
+        # between MLDA and the interpretations), keyed by identity and holding the hypothesis.
+        self._arrival: object | None = None
+        self._densities: dict[int, tuple[MapHypothesis, float | None]] = {}
 
     def decide(
         self,
@@ -71,6 +89,8 @@ class Association:
         """MLDA's decision for this arrival in hypothesis ``h`` (reads ``h``, changes
         nothing)."""
         cfg = self.cfg
+        if t.arrival is not self._arrival:
+            self._arrival, self._densities = t.arrival, {}
         test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
         return mlda(
             t.arrival,
@@ -83,6 +103,7 @@ class Association:
             use_scan=cfg.scan_test,
             log_new_place=self.log_new_place(h),
             far_scan_tests=cfg.far_scan_tests if cfg.new_place_test else 0,
+            scan_cache=self._scans,
         )
 
     def candidates(self, h: MapHypothesis, here: int, depart_slot: int) -> list[Candidate]:
@@ -111,11 +132,14 @@ class Association:
 
     def _density(self, h: MapHypothesis) -> float | None:
         """Places per m^2 per radian from the hypothesis' map (None while it is too small
-        for a hull, or has no edge)."""
+        for a hull, or has no edge); computed once per hypothesis and arrival."""
+        hit = self._densities.get(id(h))
+        if hit is not None and hit[0] is h:
+            return hit[1]
         spacing = _spacing(h)
-        if spacing is None:
-            return None
-        return place_density(h.graph.estimates()[:, :2], spacing)
+        density = None if spacing is None else place_density(h.graph.estimates()[:, :2], spacing)
+        self._densities[id(h)] = (h, density)
+        return density
 
     # --- single-hypothesis rule -------------------------------------------------------------
     def single(self, decision: Decision) -> tuple[tuple[int, Alignment] | None, str]:
@@ -146,20 +170,25 @@ class Association:
 
     # --- multi-hypothesis rule --------------------------------------------------------------
     def interpretations(
-        self, h: MapHypothesis, decision: Decision
+        self, h: MapHypothesis, decision: Decision, log_edge: float | None = None
     ) -> tuple[list[Interpretation], float]:
         """Every interpretation within ``hypothesis_ratio`` of the likeliest, best first
-        (matches in MLDA's order, then the new place), and ``log lambda`` (the score of a
-        new node, see :meth:`log_place`)."""
+        (matches in MLDA's order, then the new place), and the score of a new node: the
+        edge prior's density ``log_edge`` of this traversal's odometry mixed with
+        ``log lambda`` (:class:`~hsslam.associate.novelty.EdgePrior`; ``log lambda`` alone
+        without it, see :meth:`log_place`)."""
         matches = [
             Interpretation(m.node, m.alignment, _finite(m.log_likelihood)) for m in decision.scanned
         ]
         matches += self._near_misses(decision)
-        log_place = self.log_place(h)
+        log_place = EdgePrior.mix(log_edge, self.log_place(h))
         new = log_place
-        if matches:
-            f = self.new_place.look_alike if self.cfg.scan_test else 1.0
-            new = new + math.log(f) if f > 0.0 else -math.inf
+        f = self.new_place.look_alike if self.cfg.scan_test else 1.0
+        if f > 0.0:
+            bonus = -math.log(f)
+            matches = [replace(i, log_likelihood=i.log_likelihood + bonus) for i in matches]
+        elif matches:
+            new = -math.inf
         out = [*matches, Interpretation(None, None, new)]
         best = max(i.log_likelihood for i in out)
         floor = best - math.log(self.cfg.hypothesis_ratio)

@@ -26,7 +26,7 @@ import gtsam
 import numpy as np
 
 from hsslam.associate import Decision
-from hsslam.associate.novelty import NewPlaceModel
+from hsslam.associate.novelty import EdgePrior, NewPlaceModel, edge_frame
 from hsslam.backend import PoseGraphConfig
 from hsslam.config import SLAMConfig
 from hsslam.explore import make_strategy
@@ -71,6 +71,10 @@ class HSSLAM:
         self.config = config
         self.odometry = odometry
         self.new_place = NewPlaceModel(config.association.new_place_min_tests)
+        scored = config.association.multi_hypothesis
+        edges = scored and config.association.new_place_prior == "edges"
+        self.edge_prior = EdgePrior() if edges else None
+        self._departure: Observation | None = None
         frontend = ArrivalFrontend(angle_sigma)
         self.association = Association(config, frontend, range_sigma, self.new_place)
         self.backend = MapBackEnd(
@@ -99,6 +103,7 @@ class HSSLAM:
         if self.best.visit is not None:
             raise SLAMError("start: the run has already started")
         self.backend.start(self.best, obs)
+        self._departure = obs
 
     def next_move(self) -> int | None:
         """The observation index the strategy wants to leave through, or ``None`` when the
@@ -121,7 +126,12 @@ class HSSLAM:
                 f"current node (degree {len(visit.slot_of)})"
             )
         odo, cov = self.odometry.relative_pose(traversal.encoders)
-        self.hypotheses.step(traversal, odo, cov)
+        edge = edge_frame(odo, float(self._departure.edge_angles[traversal.slot]))
+        log_edge = None if self.edge_prior is None else self.edge_prior.log_density(edge, cov)
+        self.hypotheses.step(traversal, odo, cov, log_edge)
+        if self.edge_prior is not None:
+            self.edge_prior.record(edge)
+        self._departure = traversal.arrival
         self.travel_m += traversal.length
         if self.calibration.observe(traversal):
             self.odometry = self.calibration.recalibrate(self.odometry, traversal.step)

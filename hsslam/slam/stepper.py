@@ -36,13 +36,15 @@ from hsslam.slam.records import SLAMError, Visit
 @dataclass(frozen=True)
 class _Move:
     """One traversal as a hypothesis sees it: the record, where the robot left from, the
-    departure slot, and the odometry with its covariance (local convention)."""
+    departure slot, the odometry with its covariance (local convention), and the edge
+    prior's log density of that odometry (shared by all hypotheses; None without one)."""
 
     t: Traversal
     visit: Visit
     depart_slot: int
     odo: np.ndarray
     cov: np.ndarray
+    log_edge: float | None = None
 
 
 class HypothesisStepper:
@@ -71,10 +73,12 @@ class HypothesisStepper:
         *,
         several: bool,
         record: bool,
+        log_edge: float | None = None,
     ) -> list[MapHypothesis]:
         """The hypotheses ``h`` becomes: itself, several forks, or none (contradicted).
         ``several``: other hypotheses are alive; ``record``: this is the best one, whose
-        scan tests against certainly different places teach the look-alike rate."""
+        scan tests against certainly different places teach the look-alike rate;
+        ``log_edge``: the edge prior's density of the odometry (scores a new place)."""
         visit = h.visit
         depart_slot = visit.slot_of[t.slot]
         known = h.belief.neighbour(visit.node, depart_slot)
@@ -85,7 +89,7 @@ class HypothesisStepper:
             self.association.new_place.record(decision.far_scan)
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         h.last_decision = decision
-        move = _Move(t, visit, depart_slot, odo, cov)
+        move = _Move(t, visit, depart_slot, odo, cov, log_edge)
         if self.config.association.multi_hypothesis:
             return self._branch(h, move, decision)
         match, outcome = self.association.single(decision)
@@ -178,7 +182,7 @@ class HypothesisStepper:
         decision: Decision,
     ) -> list[MapHypothesis]:
         index = m.t.arrival.arrival_index
-        interpretations, log_place = self.association.interpretations(h, decision)
+        interpretations, log_place = self.association.interpretations(h, decision, m.log_edge)
         kept = [
             i
             for i in interpretations

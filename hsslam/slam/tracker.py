@@ -59,14 +59,19 @@ class HypothesisTracker:
         """The likeliest hypothesis (the one the exploration plans on)."""
         return self.alive[0]
 
-    def step(self, t: Traversal, odo: np.ndarray, cov: np.ndarray) -> None:
-        """Advance every hypothesis by ``t``, then rank and prune."""
+    def step(
+        self, t: Traversal, odo: np.ndarray, cov: np.ndarray, log_edge: float | None = None
+    ) -> None:
+        """Advance every hypothesis by ``t`` (``log_edge``: the edge prior's density of its
+        odometry, for new places), then rank and prune."""
         several = len(self.alive) > 1
         children: list[tuple[MapHypothesis, int]] = []
         for rank, h in enumerate(self.alive):
             h.flag = None
-            for child in self.stepper.advance(h, t, odo, cov, several=several, record=rank == 0):
-                children.append((child, rank))
+            kids = self.stepper.advance(
+                h, t, odo, cov, several=several, record=rank == 0, log_edge=log_edge
+            )
+            children.extend((child, rank) for child in kids)
         if not children:
             raise SLAMError(
                 f"traversal {t.step}: every map hypothesis was contradicted by this arrival"
