@@ -186,3 +186,42 @@ def test_edge_prior_mixture_with_the_place_density():
     want = math.log((1 - UNIFORM_WEIGHT) * math.exp(-4.0) + UNIFORM_WEIGHT * math.exp(-13.0))
     assert got == pytest.approx(want, rel=1e-12)
     assert EdgePrior.mix(-400.0, -13.0) == pytest.approx(math.log(UNIFORM_WEIGHT) - 13.0)
+
+
+def test_scan_cache_gives_the_same_decision_without_testing_again(monkeypatch):
+    """Two map hypotheses testing the same nodes for one arrival: the second runs no scan
+    test and decides the same; another arrival's scan, or another stored scan object with
+    equal content, is not served from the cache."""
+    import sys
+
+    from hsslam.associate.mlda import ScanCache
+
+    mlda_module = sys.modules["hsslam.associate.mlda"]  # the package exports the function
+
+    rng = np.random.default_rng(23)
+    obs, sig = _plus_case(rng)
+    odo = lambda n, a: (0.5, 0.9, 2.0)  # noqa: E731 - every heading passes the gate
+    kw = {"angle_tol": TOL, "sigma_range": 0.05}
+    cands = [Candidate(6, sig), Candidate(7, sig)]
+    calls = []
+    real = mlda_module.scan_probability
+    monkeypatch.setattr(
+        mlda_module, "scan_probability", lambda *a, **k: calls.append(a) or real(*a, **k)
+    )
+    plain = mlda(obs, cands, odo, **kw)
+    n_plain = len(calls)
+    cache = ScanCache()
+    first = mlda(obs, cands, odo, scan_cache=cache, **kw)
+    # Nodes 6 and 7 share one stored scan: each heading is tested once, not once per node.
+    assert len(calls) - n_plain == n_plain // 2
+    again = len(calls)
+    second = mlda(obs, cands, odo, scan_cache=cache, **kw)
+    assert len(calls) == again
+    assert [h.p_scan for h in plain.scanned] == [h.p_scan for h in first.scanned]
+    assert [h.p_scan for h in second.scanned] == [h.p_scan for h in first.scanned]
+    copy = type(sig.scan)(
+        sig.scan.ranges.copy(), sig.scan.angle_min, sig.scan.angle_increment, sig.scan.max_range
+    )
+    assert cache.get(obs.scan, (copy, first.scanned[0].alignment.heading)) is None
+    other, _ = _plus_case(rng)
+    assert cache.get(other.scan, (sig.scan, first.scanned[0].alignment.heading)) is None
