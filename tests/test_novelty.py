@@ -225,3 +225,47 @@ def test_scan_cache_gives_the_same_decision_without_testing_again(monkeypatch):
     assert cache.get(obs.scan, (copy, first.scanned[0].alignment.heading)) is None
     other, _ = _plus_case(rng)
     assert cache.get(other.scan, (sig.scan, first.scanned[0].alignment.heading)) is None
+
+
+@given(
+    d=st.floats(0.5, 12.0),
+    heading=st.floats(-math.pi, math.pi),
+    sigma=st.floats(0.5, 5.0),
+    radius=st.floats(1.0, 20.0),
+)
+def test_vacancy_of_one_nearby_node_is_the_windowed_disk(d, heading, sigma, radius):
+    """A node known to the micron ``d`` metres beyond where the odometry (isotropic sigma)
+    puts the arrival, at any heading of its own: ``P = w^2 / (sigma^2 + w^2) exp(-d^2 / 2
+    (sigma^2 + w^2))`` with ``w^2 = radius^2 / 2``, and the factor is ``1 - P``; a node beyond
+    ``reach`` is not asked."""
+    import gtsam
+
+    from hsslam.associate.novelty import MIN_VACANCY, log_vacancy
+    from hsslam.backend import PoseGraph
+
+    g = PoseGraph()
+    g.add_first(0, (0.0, 0.0, 0.0), np.eye(3) * 1e-12)
+    g.add_node(1, 0, (10.0 + d, 0.0, heading), np.eye(3) * 1e-12)
+    z, cov = gtsam.Pose2(10.0, 0.0, 0.0), np.diag([sigma**2, sigma**2, 1e-4])
+    w2 = radius**2 / 2
+    p = w2 / (sigma**2 + w2) * math.exp(-0.5 * d**2 / (sigma**2 + w2))
+    want = math.log(max(1 - p, MIN_VACANCY))
+    assert log_vacancy(g, 0, z, cov, radius, reach=d + 1.0) == pytest.approx(want, abs=1e-6)
+    assert log_vacancy(g, 0, z, cov, radius, reach=d * 0.99) == 0.0
+
+
+def test_vacancy_where_a_mapped_node_stands_is_the_floor():
+    import gtsam
+
+    from hsslam.associate.novelty import MIN_VACANCY, log_vacancy
+    from hsslam.backend import PoseGraph
+
+    g = PoseGraph()
+    g.add_first(0, (0.0, 0.0, 0.0), np.eye(3) * 1e-12)
+    g.add_node(1, 0, (10.0, 0.0, 0.0), np.eye(3) * 1e-12)
+    g.add_node(2, 1, (10.0, 0.0, 0.0), np.eye(3) * 1e-12)  # 20 m out: a second, far factor
+    z = gtsam.Pose2(10.0, 0.0, 0.0)
+    got = log_vacancy(g, 0, z, np.diag([1e-6, 1e-6, 1e-6]), 5.0, reach=15.0)
+    # Node 1 stands there (the floor); node 2, 10 m on, is inside the Gaussian window's
+    # tail: exp(-10^2 / (2 * 12.5)).
+    assert got == pytest.approx(math.log(MIN_VACANCY) + math.log(1 - math.exp(-4.0)), abs=1e-4)

@@ -37,7 +37,10 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+import gtsam
 import numpy as np
+
+from hsslam.backend import PoseGraph, mahalanobis_gate
 
 #: A hypothesis whose odometry ``d2`` exceeds this is a certainly different place
 #: (p < 1e-20): its scan test measures how often other places look the same.
@@ -182,8 +185,76 @@ class EdgePrior:
         return float(np.logaddexp(math.log1p(-w) + log_edge, math.log(w) + log_lambda))
 
 
+#: A vacancy factor is never below this: the model of places as disks is rough, and one
+#: arrival should not cost a hypothesis more than about 9 nats through it.
+MIN_VACANCY = 1e-4
+
+
+def log_vacancy(
+    graph: PoseGraph,
+    depart: int,
+    z: gtsam.Pose2,
+    z_cov: np.ndarray,
+    radius: float,
+    reach: float,
+) -> float:
+    """``log P(no mapped place is where the arrival is)``: the factor that a new place pays
+    for standing where the map already has one.
+
+    A new place reached along an edge is not just anywhere its edge could end: it is not
+    where a mapped place is (two places closer than ``radius`` are one). For each mapped
+    node whose estimate lies within ``reach`` of the arrival's, the probability that it is
+    within ``radius`` of the arrival is taken with a Gaussian window of width ``w = radius /
+    sqrt 2`` for the disk: ``P_n = 2 pi w^2 N(e_n; 0, S_n + w^2 I)`` (at most 1), with
+    ``e_n``, ``S_n`` the position innovation of "the arrival is node n" and its covariance
+    (joint marginals, whatever n's heading); the factor is the product of ``1 - P_n``, each
+    at least :data:`MIN_VACANCY`.
+
+    Why. With a predictive density of the edge alone, a hypothesis that took a true revisit
+    for a new place paid nothing for it later: every move from the duplicate into the mapped
+    region was "a new place" at an edge's typical odometry, as likely as the true
+    hypothesis' known moves (identical blocks, u = 0.02: the duplicate outlived the truth).
+    The duplicate's new places stand on mapped ones, which this factor charges.
+    """
+    xi = graph.estimate(depart)
+    here = xi.compose(z)
+    ids = np.asarray(graph.nodes())
+    est = graph.estimates()
+    near = ids[np.hypot(est[:, 0] - here.x(), est[:, 1] - here.y()) < reach]
+    near = [int(n) for n in near if n != depart]
+    if not near:
+        return 0.0
+    joints = graph.joint_marginals(depart, near)
+    w2 = 0.5 * radius * radius
+    total = 0.0
+    for n in near:
+        xn = graph.estimate(n)
+        # The arrival's position with n's relative heading: the innovation is then a pure
+        # translation (Logmap exact), and a disk does not care about heading.
+        zn = gtsam.Pose2(z.x(), z.y(), xi.between(xn).theta())
+        gate = mahalanobis_gate(xi, xn, joints[n], zn, z_cov)
+        e = gate.innovation[:2]
+        s = gate.innovation_covariance[:2, :2] + w2 * np.eye(2)
+        p = (
+            w2
+            / math.sqrt(float(np.linalg.det(s)))
+            * math.exp(-0.5 * float(e @ np.linalg.solve(s, e)))
+        )
+        total += math.log(max(1.0 - p, MIN_VACANCY))
+    return total
+
+
 def _wrap(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-__all__ = ["FAR_D2", "UNIFORM_WEIGHT", "EdgePrior", "NewPlaceModel", "edge_frame", "place_density"]
+__all__ = [
+    "FAR_D2",
+    "MIN_VACANCY",
+    "UNIFORM_WEIGHT",
+    "EdgePrior",
+    "NewPlaceModel",
+    "edge_frame",
+    "log_vacancy",
+    "place_density",
+]

@@ -37,7 +37,8 @@ import numpy as np
 
 from hsslam.associate import Alignment, Candidate, Decision, mlda
 from hsslam.associate.mlda import ScanCache
-from hsslam.associate.novelty import EdgePrior, NewPlaceModel, place_density
+from hsslam.associate.novelty import EdgePrior, NewPlaceModel, log_vacancy, place_density
+from hsslam.associate.odometry import GraphOdometryTest
 from hsslam.config import SLAMConfig
 from hsslam.robot.records import Traversal
 from hsslam.slam.frontend import ArrivalFrontend
@@ -76,6 +77,7 @@ class Association:
         # between MLDA and the interpretations), keyed by identity and holding the hypothesis.
         self._arrival: object | None = None
         self._densities: dict[int, tuple[MapHypothesis, float | None]] = {}
+        self._vacancies: dict[int, tuple[MapHypothesis, float]] = {}
 
     def decide(
         self,
@@ -90,8 +92,10 @@ class Association:
         nothing)."""
         cfg = self.cfg
         if t.arrival is not self._arrival:
-            self._arrival, self._densities = t.arrival, {}
+            self._arrival, self._densities, self._vacancies = t.arrival, {}, {}
         test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
+        if cfg.multi_hypothesis and cfg.new_place_prior == "edges":
+            self._vacancies[id(h)] = (h, self._log_vacancy(h, test, t.arrival.degree))
         return mlda(
             t.arrival,
             self.candidates(h, visit.node, depart_slot),
@@ -129,6 +133,18 @@ class Association:
             return None
         density = self._density(h)
         return None if density is None else self.new_place.log_threshold(density)
+
+    def _log_vacancy(self, h: MapHypothesis, test: GraphOdometryTest, degree: int) -> float:
+        """``log P(no mapped place where the arrival is)`` in ``h``
+        (:func:`~hsslam.associate.novelty.log_vacancy`): two places closer than half the
+        10th-percentile edge are one; nodes within that plus the median edge are asked."""
+        lengths = [e.length for e in h.belief.edges()]
+        if len(lengths) < 5:
+            return 0.0
+        radius = 0.5 * float(np.percentile(lengths, 10))
+        z, r = test.measurement(Alignment(0.0, tuple(range(degree)), 0.0))
+        reach = radius + float(np.median(lengths))
+        return log_vacancy(h.graph, test.depart_node, z, r, radius, reach)
 
     def _density(self, h: MapHypothesis) -> float | None:
         """Places per m^2 per radian from the hypothesis' map (None while it is too small
@@ -182,6 +198,9 @@ class Association:
         ]
         matches += self._near_misses(decision)
         log_place = EdgePrior.mix(log_edge, self.log_place(h))
+        vacancy = self._vacancies.get(id(h))
+        if log_edge is not None and vacancy is not None and vacancy[0] is h:
+            log_place += vacancy[1]
         new = log_place
         f = self.new_place.look_alike if self.cfg.scan_test else 1.0
         if f > 0.0:
