@@ -35,8 +35,16 @@ the pose graph: re-adding every factor record into a fresh ``PoseGraph`` (one iS
 each, as the SLAM built it) and a g2o round trip (write, then ``PoseGraph.from_g2o``, one batch
 update). ``--fork-only`` runs that default world and this comparison alone (about 30 s).
 
+Multi-hypothesis cost. ``--hypotheses`` maps the 240-node world twice with varied blocks and
+twice with identical ones (``WorldSpec(blocks="identical")``, where every crossing of a kind
+looks the same and the SLAM keeps several map hypotheses): with the default multi-hypothesis
+association and with the single rule (``association.multi_hypothesis = false``, the baseline),
+and prints the CPU ratio and each run's outcome (seeds ``--seeds``, default 0 1 2).
+``--blocks identical`` runs the size sweep on identical blocks.
+
 Run: ``python benchmarks/bench_slam.py [--nodes 240 1000 4000] [--budget 300]
-[--fast-budget 3600] [--no-naive] [--fork-only]``.
+[--fast-budget 3600] [--no-naive] [--fork-only] [--hypotheses [--seeds 0 1 2]]
+[--blocks identical]``.
 """
 
 from __future__ import annotations
@@ -91,12 +99,12 @@ def size_for(nodes: int) -> float:
 
 
 def drive(
-    grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: float
+    grid, gvg, config: SLAMConfig, variant: str, nodes: int, budget_s: float, seed: int = SEED
 ) -> tuple[Figures, HSSLAM]:
     """Map the world live, as :func:`hsslam.pipeline.run` does without outputs, stopping after
     ``budget_s`` seconds of wall time; the figures and the SLAM as it ended."""
     params = RobotParams.from_uncertainty(UNCERTAINTY, gvg)
-    sim = Simulator(grid, gvg, params, seed=SEED)
+    sim = Simulator(grid, gvg, params, seed=seed)
     slam = slam_for(params, config, grid.resolution)
     limit = config.limits.traversals_per_edge * len(gvg.edges)
     start_node = sim.node
@@ -224,56 +232,35 @@ HEADER = (
 )
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--nodes", type=int, nargs="+", default=list(DEFAULT_NODES))
-    parser.add_argument(
-        "--budget", type=float, default=300.0, help="naive variant's mapping budget (s)"
-    )
-    parser.add_argument(
-        "--fast-budget", type=float, default=3600.0, help="default variant's budget (s)"
-    )
-    parser.add_argument("--no-naive", action="store_true", help="skip the naive variant")
-    parser.add_argument(
-        "--fork-only",
-        action="store_true",
-        help="only the 240-node default run and its fork cost",
-    )
-    args = parser.parse_args()
-    if args.fork_only:
-        grid, gvg = build_world(WorldSpec(size_m=size_for(BASE_NODES), nodes=BASE_NODES, seed=SEED))
-        f, slam = drive(grid, gvg, SLAMConfig(), "hsslam", BASE_NODES, args.fast_budget)
-        print(HEADER)
-        print(row(f))
-        fork_costs(slam)
-        return
-    variants = [("hsslam", SLAMConfig(), args.fast_budget)]
-    if not args.no_naive:
-        variants.append(("naive", SLAMConfig(candidates="all", batch_backend=True), args.budget))
-    results: list[Figures] = []
-    print(f"u = {UNCERTAINTY}, seed {SEED}, RNNA; world edge 3700 * sqrt(N / 240) m")
-    for n in args.nodes:
-        size = size_for(n)
-        b0 = time.perf_counter()
-        grid, gvg = build_world(WorldSpec(size_m=size, nodes=n, seed=SEED))
-        print(
-            f"N = {n}: {size:.0f} m world, {len(gvg)} GVG nodes, {len(gvg.edges)} edges, "
-            f"built in {time.perf_counter() - b0:.1f} s",
-            flush=True,
-        )
-        for name, config, budget in variants:
-            f, slam = drive(grid, gvg, config, name, n, budget)
-            results.append(f)
-            print("  " + row(f), flush=True)
-            if name == "hsslam" and n == BASE_NODES:
-                fork_costs(slam)
+def hypothesis_costs(seeds: list[int], budget_s: float) -> None:
+    """CPU of multi-hypothesis association against the single rule, varied and identical
+    blocks, 240 nodes, u = 0.2."""
+    single = SLAMConfig.model_validate({"association": {"multi_hypothesis": False}})
+    print(f"u = {UNCERTAINTY}, RNNA, 240-node world; multi-hypothesis against the single rule")
+    print(f"{'blocks':<10} {'seed':>4} " + HEADER + f" {'alive':>5}")
+    for blocks in ("varied", "identical"):
+        ratios = []
+        for seed in seeds:
+            grid, gvg = build_world(WorldSpec(seed=seed, blocks=blocks))
+            cpu = {}
+            for name, config in (("multi", SLAMConfig()), ("single", single)):
+                f, slam = drive(grid, gvg, config, name, BASE_NODES, budget_s, seed)
+                cpu[name] = f.cpu_s
+                alive = slam.hypotheses.stats().max_alive
+                print(f"{blocks:<10} {seed:>4} " + row(f) + f" {alive:>5}", flush=True)
+            ratios.append(cpu["multi"] / cpu["single"])
+        print(f"  {blocks}: CPU multi / single " + ", ".join(f"x{r:.2f}" for r in ratios))
+
+
+def summarise(results: list[Figures], variants: list[str], sizes: list[int]) -> None:
+    """The table of every run, step-time growth with the world size, naive against hsslam."""
     print()
     print(HEADER)
     for f in results:
         print(row(f))
     print()
     print("growth of the median and p95 step time from the smallest world (same variant):")
-    for name, _, _ in variants:
+    for name in variants:
         mine = [f for f in results if f.variant == name and f.step_ms.size]
         if len(mine) < 2:
             continue
@@ -289,7 +276,7 @@ def main() -> None:
     print()
     print("naive / hsslam at the same N (naive runs cut by the budget compare their steps so")
     print("far with the full hsslam run):")
-    for n in args.nodes:
+    for n in sizes:
         pair = {f.variant: f for f in results if f.nodes == n}
         if "naive" in pair and "hsslam" in pair and pair["naive"].step_ms.size:
             a, b = pair["hsslam"], pair["naive"]
@@ -299,6 +286,65 @@ def main() -> None:
                 f"p95 x{np.percentile(b.step_ms, 95) / np.percentile(a.step_ms, 95):.1f}, "
                 f"wall per arrival x{per_arrival:.1f} [{b.status}]"
             )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--nodes", type=int, nargs="+", default=list(DEFAULT_NODES))
+    parser.add_argument(
+        "--budget", type=float, default=300.0, help="naive variant's mapping budget (s)"
+    )
+    parser.add_argument(
+        "--fast-budget", type=float, default=3600.0, help="default variant's budget (s)"
+    )
+    parser.add_argument("--no-naive", action="store_true", help="skip the naive variant")
+    parser.add_argument(
+        "--hypotheses",
+        action="store_true",
+        help="only the multi-hypothesis cost (varied and identical blocks)",
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--blocks", choices=("varied", "identical"), default="varied")
+    parser.add_argument(
+        "--fork-only",
+        action="store_true",
+        help="only the 240-node default run and its fork cost",
+    )
+    args = parser.parse_args()
+    if args.hypotheses:
+        hypothesis_costs(args.seeds, args.fast_budget)
+        return
+    if args.fork_only:
+        grid, gvg = build_world(WorldSpec(size_m=size_for(BASE_NODES), nodes=BASE_NODES, seed=SEED))
+        f, slam = drive(grid, gvg, SLAMConfig(), "hsslam", BASE_NODES, args.fast_budget)
+        print(HEADER)
+        print(row(f))
+        fork_costs(slam)
+        return
+    variants = [("hsslam", SLAMConfig(), args.fast_budget)]
+    if not args.no_naive:
+        variants.append(("naive", SLAMConfig(candidates="all", batch_backend=True), args.budget))
+    results: list[Figures] = []
+    print(
+        f"u = {UNCERTAINTY}, seed {SEED}, RNNA, {args.blocks} blocks; "
+        "world edge 3700 * sqrt(N / 240) m"
+    )
+    for n in args.nodes:
+        size = size_for(n)
+        b0 = time.perf_counter()
+        grid, gvg = build_world(WorldSpec(size_m=size, nodes=n, seed=SEED, blocks=args.blocks))
+        print(
+            f"N = {n}: {size:.0f} m world, {len(gvg)} GVG nodes, {len(gvg.edges)} edges, "
+            f"built in {time.perf_counter() - b0:.1f} s",
+            flush=True,
+        )
+        for name, config, budget in variants:
+            f, slam = drive(grid, gvg, config, name, n, budget)
+            results.append(f)
+            print("  " + row(f), flush=True)
+            if name == "hsslam" and n == BASE_NODES:
+                fork_costs(slam)
+    summarise(results, [name for name, _, _ in variants], args.nodes)
 
 
 if __name__ == "__main__":
