@@ -109,6 +109,22 @@ def _parse_systematic(text: str) -> tuple[float, float]:
     return values[0], values[1]
 
 
+def _parse_start(text: str | None) -> tuple[float, float] | None:
+    from hsslam.errors import ConfigError
+
+    if text is None:
+        return None
+    try:
+        values = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(v == v and abs(v) != float("inf") for v in values):
+        raise ConfigError(
+            f"option '--start': expected X,Y (two finite numbers, world metres), got {text!r}"
+        )
+    return values[0], values[1]
+
+
 def _load_config(path: Path | None, **overrides: object):
     from hsslam.config import SLAMConfig
 
@@ -119,6 +135,13 @@ def _load_config(path: Path | None, **overrides: object):
 def _report(result, out: Path) -> None:
     s = result.summary
     a = s["associations"]
+    piece = s.get("world", {}).get("piece")
+    if piece and piece["pieces"] > 1:
+        typer.echo(
+            f"mapped GVG piece {piece['rank'] + 1} of {piece['pieces']} by size "
+            f"({piece['nodes']} nodes, from node {piece['start_node']}); "
+            f"{piece['left_out_nodes']} GVG nodes outside it left out"
+        )
     typer.echo(
         f"{s['mapped_nodes']} nodes mapped of {s['gvg_nodes']} GVG nodes, {s['arrivals']} arrivals; "
         f"associations: {a['correct']} correct, {a['false_match']} false, {a['missed_match']} missed, "
@@ -166,6 +189,13 @@ def run_command(
     nodes: Annotated[int, typer.Option(help="Generated world's meet nodes.")] = 240,
     blocks: Blocks = "varied",
     layout: Layout = "grid",
+    start: Annotated[
+        str | None,
+        typer.Option(
+            help="X,Y in world metres: start at the GVG node nearest this point and map its "
+            "piece of the GVG (default: the largest piece)."
+        ),
+    ] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
     log_compression: Annotated[
         str, typer.Option(help="run.mcap chunk compression: zstd, lz4 or none.")
@@ -183,7 +213,13 @@ def run_command(
     _check_kinds(blocks, layout)
     cfg = _load_config(config, strategy=strategy, calibration=False if no_calibration else None)
     world = WorldSpec(
-        map=map_yaml, size_m=size_m, nodes=nodes, seed=seed, blocks=blocks, layout=layout
+        map=map_yaml,
+        size_m=size_m,
+        nodes=nodes,
+        seed=seed,
+        blocks=blocks,
+        layout=layout,
+        start=_parse_start(start),
     )
     result = run(
         world,

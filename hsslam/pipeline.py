@@ -25,10 +25,11 @@ import numpy as np
 
 from hsslam import __version__
 from hsslam.config import SLAMConfig
-from hsslam.errors import GVGError, HSSLAMError, LogError
+from hsslam.errors import HSSLAMError, LogError
 from hsslam.eval.metrics import Arrival, RunMetrics, evaluate_run
 from hsslam.gvg import extract_gvg
 from hsslam.gvg.graph import GVG
+from hsslam.gvg.pieces import Piece, select_piece
 from hsslam.logs import RunLogWriter, file_sha256, read_run_log
 from hsslam.odometry import OdometryModel
 from hsslam.robot import RobotParams, Simulator
@@ -64,11 +65,28 @@ def check_map_reference(ref: dict[str, Any], path: Path, source: str) -> None:
             )
 
 
+def start_of_reference(ref: dict[str, Any], source: str) -> tuple[float, float] | None:
+    """The ``start`` of a world reference (``None`` when absent)."""
+    start = ref.get("start")
+    if start is None:
+        return None
+    try:
+        x, y = (float(v) for v in start)
+    except (TypeError, ValueError):
+        raise LogError(
+            f"{source}: header field 'world.start' must be [x, y] in metres, got {start!r}"
+        ) from None
+    return x, y
+
+
 @dataclass(frozen=True)
 class WorldSpec:
     """Which world: a ROS map file, or the generator's options (world seed ``seed``;
     ``blocks`` ``"varied"`` or ``"identical"``, ``layout`` ``"grid"`` or ``"sparse"``, see
-    :mod:`hsslam.world.hse`)."""
+    :mod:`hsslam.world.hse`); and where the robot starts: ``start`` ``(x, y)`` in world
+    metres puts it on the GVG node nearest that point and has it explore that node's piece
+    of the GVG, ``None`` on the lowest node id of the largest piece (see
+    :mod:`hsslam.gvg.pieces`)."""
 
     map: Path | None = None
     size_m: float = 3700.0
@@ -77,9 +95,17 @@ class WorldSpec:
     resolution: float | None = None
     blocks: str = "varied"
     layout: str = "grid"
+    start: tuple[float, float] | None = None
 
     def reference(self) -> dict[str, Any]:
-        """The JSON reference written into a run log's header."""
+        """The JSON reference written into a run log's header (``start`` only when set, so
+        references of default starts read as before it existed)."""
+        ref = self._world_reference()
+        if self.start is not None:
+            ref["start"] = [float(self.start[0]), float(self.start[1])]
+        return ref
+
+    def _world_reference(self) -> dict[str, Any]:
         if self.map is not None:
             return map_reference(self.map)
         ref: dict[str, Any] = {
@@ -101,6 +127,7 @@ class WorldSpec:
         from hsslam.world.hse import BLOCKS, LAYOUTS
 
         kind = ref.get("kind")
+        start = start_of_reference(ref, source)
         if kind == "hse":
             try:
                 spec = cls(
@@ -111,6 +138,7 @@ class WorldSpec:
                     None if ref.get("resolution") is None else float(ref["resolution"]),
                     str(ref.get("blocks", "varied")),
                     str(ref.get("layout", "grid")),
+                    start,
                 )
             except (KeyError, TypeError, ValueError) as exc:
                 raise LogError(f"{source}: header field 'world' is malformed ({exc})") from None
@@ -128,7 +156,7 @@ class WorldSpec:
                     f"{source}: header field 'world': map file '{path}' not found; pass --map"
                 )
             check_map_reference(ref, path, source)
-            return cls(map=path)
+            return cls(map=path, start=start)
         raise LogError(f"{source}: header field 'world' has unknown kind {kind!r}")
 
 
@@ -147,14 +175,19 @@ class RunResult:
 
 
 def build_world(spec: WorldSpec) -> tuple[OccupancyGrid, GVG]:
-    """The grid and its GVG.
+    """The grid and the piece of its GVG that a run explores (see :func:`world_piece`)."""
+    grid, piece = world_piece(spec)
+    return grid, piece.gvg
 
-    Pieces of GVG without a meet node (a lone segment in a closed pocket of a scanned
-    building) are dropped; a GVG with no meet node at all, or with two or more pieces that
-    have meet nodes, is refused: a robot could never map it all from one start.
+
+def world_piece(spec: WorldSpec) -> tuple[OccupancyGrid, Piece]:
+    """The grid and the piece of its GVG holding the start (``spec.start``, by default the
+    largest piece), with the start node.
+
+    The GVG is extracted with every component kept; lone segments (no meet node, a closed
+    pocket of a scanned building) and the other pieces are left out. A GVG with no meet
+    node is refused, and so is a start outside the map or far from every GVG node.
     """
-    import networkx as nx
-
     if spec.map is not None:
         grid = load_map(spec.map)
         name = str(spec.map)
@@ -173,20 +206,7 @@ def build_world(spec: WorldSpec) -> tuple[OccupancyGrid, GVG]:
             f"blocks={spec.blocks}, layout={spec.layout})"
         )
     gvg = extract_gvg(grid, largest_only=False)
-    pieces = [
-        c for c in nx.connected_components(gvg.graph) if any(gvg.node(n).degree >= 3 for n in c)
-    ]
-    if not pieces or not gvg.edges:
-        raise GVGError(f"{name}: the GVG is empty (no junction of corridors wide enough to follow)")
-    if len(pieces) > 1:
-        sizes = ", ".join(str(len(c)) for c in sorted(pieces, key=len, reverse=True)[:5])
-        raise GVGError(
-            f"{name}: the GVG is disconnected ({len(pieces)} pieces with junctions, of {sizes} "
-            "nodes); a robot cannot map it from one start: crop the map to one region"
-        )
-    if len(pieces[0]) < len(gvg):
-        gvg = GVG(gvg.graph.subgraph(pieces[0]).copy(), tangent_scale=gvg.tangent_scale)
-    return grid, gvg
+    return grid, select_piece(grid, gvg, spec.start, name=name)
 
 
 def slam_for(params: RobotParams, config: SLAMConfig, map_resolution: float = 0.0) -> HSSLAM:
@@ -237,9 +257,10 @@ def run(
     Foxglove can seek (``"none"`` or ``"lz4"`` also work)."""
     config = config or SLAMConfig()
     began = time.perf_counter()
-    grid, gvg = build_world(world)
+    grid, piece = world_piece(world)
+    gvg = piece.gvg
     params = RobotParams.from_uncertainty(uncertainty, gvg, systematic=systematic)
-    sim = Simulator(grid, gvg, params, seed=seed)
+    sim = Simulator(grid, gvg, params, seed=seed, start_node=piece.start_node)
     slam = slam_for(params, config, grid.resolution)
     header = {
         "world": world.reference(),
@@ -298,7 +319,7 @@ def run(
             "uncertainty": uncertainty,
             "seed": seed,
             "systematic": list(systematic),
-            "world": world.reference(),
+            "world": {**world.reference(), "piece": piece.summary()},
             "status": status,
             "truncated_log": False,
         },
@@ -338,10 +359,11 @@ def replay(
                 f"{source}: the log was recorded in a generated world ({ref}), not in map '{map_path}'"
             )
         check_map_reference(ref, map_path, source)
-        world = WorldSpec(map=map_path)
+        world = WorldSpec(map=map_path, start=start_of_reference(ref, source))
     else:
         world = WorldSpec.from_reference(ref, source)
-    grid, gvg = build_world(world)
+    grid, piece = world_piece(world)
+    gvg = piece.gvg
     params = RobotParams.from_dict(dict(log.header.robot))
     if config is None:
         stored = log.header.extra.get("config")
@@ -373,12 +395,12 @@ def replay(
         "seed": log.header.seed,
         "uncertainty": log.header.extra.get("uncertainty"),
         "systematic": [params.systematic.E_d, params.systematic.E_b],
-        "world": ref,
+        "world": {**ref, "piece": piece.summary()},
         "status": status,
         "truncated_log": bool(log.truncated),
     }
     if start_node < 0:
-        start_node = gvg.node_ids[0]
+        start_node = piece.start_node
     return _finish(slam, done, start_node, gvg, grid, config, out, began, extra)
 
 
@@ -552,4 +574,13 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-__all__ = ["HSSLAMError", "RunResult", "WorldSpec", "build_world", "replay", "run", "slam_for"]
+__all__ = [
+    "HSSLAMError",
+    "RunResult",
+    "WorldSpec",
+    "build_world",
+    "replay",
+    "run",
+    "slam_for",
+    "world_piece",
+]

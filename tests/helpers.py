@@ -25,3 +25,22 @@ def shared_map(name: str) -> Path:
             f"real map {name} not available: {SHARED_MAPS} is absent outside the team setup"
         )
     return path
+
+
+def two_piece_grid():
+    """A 200 m x 45 m world (0.5 m cells) whose GVG has two separate pieces and solid rock
+    east of x = 100 m: west, a 2 x 2 block lattice (5 nodes: a degree-4 centre near (26, 21),
+    four degree-3 side nodes, 8 edges); east of a wall, a T (a degree-3 node near (77, 22)
+    and three dead ends, 3 edges)."""
+    import numpy as np
+
+    from hsslam.world import OccupancyGrid
+
+    free = np.zeros((90, 400), bool)
+    for r0 in (10, 40, 70):
+        free[r0 : r0 + 6, 10:96] = True
+    for c0 in (10, 50, 90):
+        free[10:76, c0 : c0 + 6] = True
+    free[40:46, 120:190] = True
+    free[40:80, 152:158] = True
+    return OccupancyGrid.from_free_mask(free, 0.5)

@@ -10,7 +10,7 @@ import pytest
 
 from hsslam.cli import main
 
-from .helpers import shared_map
+from .helpers import shared_map, two_piece_grid
 
 
 def _run(capsys, *args):
@@ -132,3 +132,40 @@ def test_console_script_exit_status(tmp_path):
     )
     assert proc.returncode == 1
     assert proc.stderr.startswith("hsslam: error: option '--uncertainty'")
+
+
+@pytest.fixture(scope="module")
+def two_map(tmp_path_factory):
+    from hsslam.world import save_map
+
+    return save_map(two_piece_grid(), tmp_path_factory.mktemp("two") / "map.yaml")
+
+
+def test_run_maps_the_largest_piece_or_the_one_at_start(two_map, tmp_path, capsys):
+    args = ("run", "--map", two_map, "--uncertainty", 0.05, "--no-progress")
+    code, out, _ = _run(capsys, *args, "--out", tmp_path / "a")
+    assert code == 0 and "map correct" in out
+    assert "mapped GVG piece 1 of 2 by size (5 nodes" in out and "4 GVG nodes outside" in out
+    piece = json.loads((tmp_path / "a" / "summary.json").read_text())["world"]["piece"]
+    assert (piece["rank"], piece["nodes"], piece["left_out_nodes"]) == (0, 5, 4)
+    code, out, _ = _run(capsys, *args, "--start", "80,30", "--out", tmp_path / "b")
+    assert code == 0 and "map correct" in out and "mapped GVG piece 2 of 2" in out
+    s = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert s["gvg_nodes"] == 4 and s["map_correct"] is True
+    assert (s["world"]["piece"]["rank"], s["world"]["start"]) == (1, [80.0, 30.0])
+
+
+@pytest.mark.parametrize(
+    ("start", "needle"),
+    [
+        ("180,20", "'start' (180, 20) m is 86.3 m from the nearest GVG node (4)"),
+        ("-5,20", "'start' (-5, 20) m is outside the map"),
+        ("80", "option '--start': expected X,Y"),
+        ("a,b", "option '--start': expected X,Y"),
+    ],
+)
+def test_a_start_off_the_gvg_is_one_line_and_exit_1(two_map, tmp_path, capsys, start, needle):
+    code, _, err = _run(capsys, "run", "--map", two_map, "--start", start, "--out", tmp_path)
+    assert code == 1
+    assert err.startswith("hsslam: error: ") and needle in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err

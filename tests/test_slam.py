@@ -11,11 +11,11 @@ import pytest
 
 from hsslam.backend import PoseGraph
 from hsslam.config import SLAMConfig
-from hsslam.errors import GVGError, LogError
+from hsslam.errors import LogError
 from hsslam.logs import read_run_log
 from hsslam.pipeline import WorldSpec, build_world, replay, run, slam_for
 from hsslam.robot import RobotParams, Simulator
-from hsslam.world import OccupancyGrid, save_map
+from hsslam.world import save_map
 
 from .helpers import shared_map
 
@@ -149,23 +149,6 @@ def test_replay_refuses_a_log_of_another_world(small_run, tmp_path):
     assert rec.summary["map_correct"]
     with pytest.raises(LogError, match="differs from the run log"):
         replay(tmp_path / "rec" / "run.mcap", out=tmp_path / "o2", map_path=other, progress=False)
-
-
-def _grid(free: np.ndarray) -> OccupancyGrid:
-    return OccupancyGrid.from_free_mask(free, 0.5)
-
-
-def test_empty_and_disconnected_gvgs_are_refused(tmp_path):
-    corridor = np.zeros((40, 200), bool)
-    corridor[15:25, 5:195] = True  # one straight corridor: no junction at all
-    with pytest.raises(GVGError, match="empty"):
-        build_world(WorldSpec(map=save_map(_grid(corridor), tmp_path / "c" / "map.yaml")))
-    two = np.zeros((120, 300), bool)
-    for x0 in (10, 160):  # two plus junctions in separate regions
-        two[55:65, x0 : x0 + 130] = True
-        two[5:115, x0 + 60 : x0 + 70] = True
-    with pytest.raises(GVGError, match="disconnected"):
-        build_world(WorldSpec(map=save_map(_grid(two), tmp_path / "t" / "map.yaml")))
 
 
 def test_the_slam_never_reads_ground_truth(small_run):

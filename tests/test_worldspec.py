@@ -45,3 +45,13 @@ def test_build_world_uses_the_kinds() -> None:
     assert len(gvg) == plan.expected_meet_nodes + plan.expected_boundary_nodes
     assert abs(len(gvg) - 30) <= 0.25 * 30  # a small lattice: k steps of about 8 nodes
     assert gvg.graph.number_of_edges() - len(gvg) + 1 == plan.expected_faces <= 3
+
+
+def test_a_start_is_in_the_reference_only_when_set() -> None:
+    spec = WorldSpec(size_m=800.0, nodes=30, seed=2, start=(120.5, -3.0))
+    ref = spec.reference()
+    assert ref["start"] == [120.5, -3.0]
+    assert WorldSpec.from_reference(ref, "log") == spec
+    assert "start" not in WorldSpec(size_m=800.0, nodes=30).reference()
+    with pytest.raises(LogError, match=r"log: header field 'world.start' must be \[x, y\]"):
+        WorldSpec.from_reference({**ref, "start": [1.0]}, "log")
