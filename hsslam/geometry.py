@@ -69,6 +69,38 @@ def compose_right(cov_local: object, right: gtsam.Pose2) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
+def relative_covariance(pose_i: gtsam.Pose2, pose_j: gtsam.Pose2, joint: object) -> np.ndarray:
+    """Local covariance of the relative pose ``x_i^-1 x_j`` from the joint covariance of two
+    poses.
+
+    With right perturbations ``x_i Exp(a)`` and ``x_j Exp(b)`` the relative pose
+    ``r = x_i^-1 x_j`` moves to ``r Exp(b - Ad_{r^-1} a)`` to first order, so its covariance
+    is ``J C J^T`` with ``J = [-Ad_{r^-1}, I]``. What is left out is the uncertainty the two
+    poses share: a rotation or shift of both together, such as the global heading far from a
+    map's anchor. For a chain ``i -> j`` held by one between factor this is that factor's
+    covariance exactly.
+
+    Parameters
+    ----------
+    pose_i, pose_j
+        The two estimates (map frame).
+    joint
+        Their 6x6 joint covariance, blocks ordered ``i`` then ``j``, each in its body frame
+        (as :meth:`hsslam.backend.PoseGraph.joint_marginal` gives it).
+
+    Returns
+    -------
+    3x3 covariance of ``r`` in its local frame (the frame of ``x_j``): m^2, rad^2.
+    """
+    c = np.array(joint, dtype=float)
+    if c.shape != (6, 6) or not np.all(np.isfinite(c)):
+        raise AssociationError(f"joint: expected a finite 6x6 covariance, got shape {c.shape}")
+    r = pose_i.between(pose_j)
+    jac = np.hstack([-np.asarray(r.inverse().AdjointMap(), dtype=float), np.eye(3)])
+    out = jac @ c @ jac.T
+    return 0.5 * (out + out.T)
+
+
 def relative_measurement(
     odometry: object,
     covariance: object,

@@ -432,7 +432,7 @@ def _finish(
     summary = _summary(report, metrics, gvg, traversals, config, wall, extra)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        _write_outputs(slam, report, summary, truths, traversals, grid, gvg, config, out)
+        _write_outputs(slam, report, summary, metrics, traversals, grid, gvg, config, out)
     return RunResult(summary, slam, metrics, truths, out, grid, gvg, traversals)
 
 
@@ -524,13 +524,14 @@ def _write_outputs(
     slam: HSSLAM,
     report: SLAMReport,
     summary: dict[str, Any],
-    truths: list[int],
+    metrics: RunMetrics,
     traversals: list[Traversal],
     grid: OccupancyGrid,
     gvg: GVG,
     config: SLAMConfig,
     out: Path,
 ) -> None:
+    truths = metrics.true_nodes_of_arrivals
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     config.to_yaml(out / "config.yaml")
     _write_associations(out / "associations.csv", list(report.arrivals[: len(truths)]), truths)
@@ -546,7 +547,9 @@ def _write_outputs(
         if traversals
         else np.array([*gvg.node(gvg.node_ids[0]).xy, 0.0])
     )
-    plot_run(grid, gvg, slam, np.asarray(start_pose), out / "map.png", summary=summary)
+    plot_run(
+        grid, gvg, slam, np.asarray(start_pose), out / "map.png", summary=summary, metrics=metrics
+    )
 
 
 def _write_associations(path: Path, arrivals: list[Arrival], truths: list[int]) -> None:

@@ -23,7 +23,7 @@ the map broke"; 1.0 for a correct run).
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,7 +48,8 @@ class AssociationCounts:
 
 @dataclass(frozen=True)
 class RunMetrics:
-    """The figures of one run."""
+    """The figures of one run; ``outcomes`` holds each arrival's verdict and
+    ``correspondence`` the map node -> true GVG node of :func:`classify_associations`."""
 
     associations: AssociationCounts
     success_rate: float
@@ -58,6 +59,7 @@ class RunMetrics:
     outcomes: list[str]
     first_error: int | None = None
     clean_fraction: float = 1.0
+    correspondence: dict[int, int] = field(default_factory=dict)
 
 
 def first_error(verdicts: list[str]) -> int | None:
@@ -126,19 +128,30 @@ def map_equals_gvg(
     return mapped == truth
 
 
+def se2_alignment(estimated: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The best rigid motion of 2-D points ``estimated`` onto ``truth`` (Umeyama without
+    scale, a proper rotation): ``(rot, shift)`` with ``truth ~ estimated @ rot.T + shift``
+    (metres). Fewer than one point gives the identity."""
+    estimated = np.asarray(estimated, dtype=float).reshape(-1, 2)
+    truth = np.asarray(truth, dtype=float).reshape(-1, 2)
+    if len(estimated) == 0:
+        return np.eye(2), np.zeros(2)
+    mu_e, mu_t = estimated.mean(axis=0), truth.mean(axis=0)
+    u, _, vt = np.linalg.svd((estimated - mu_e).T @ (truth - mu_t))
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    rot = (u @ np.diag([1.0, d]) @ vt).T
+    return rot, mu_t - rot @ mu_e
+
+
 def se2_alignment_rmse(estimated: np.ndarray, truth: np.ndarray) -> float:
     """RMSE (metres) of 2-D points after the best rigid (rotation + translation) alignment of
-    ``estimated`` onto ``truth`` (Umeyama without scale)."""
+    ``estimated`` onto ``truth`` (:func:`se2_alignment`)."""
     estimated = np.asarray(estimated, dtype=float)
     truth = np.asarray(truth, dtype=float)
     if len(estimated) == 0:
         return float("nan")
-    mu_e, mu_t = estimated.mean(axis=0), truth.mean(axis=0)
-    a, b = estimated - mu_e, truth - mu_t
-    u, _, vt = np.linalg.svd(a.T @ b)
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    rot = (u @ np.diag([1.0, d]) @ vt).T
-    aligned = a @ rot.T + mu_t
+    rot, _ = se2_alignment(estimated, truth)
+    aligned = (estimated - estimated.mean(axis=0)) @ rot.T + truth.mean(axis=0)
     return float(np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1))))
 
 
@@ -169,4 +182,5 @@ def evaluate_run(
         verdicts,
         first,
         min(1.0, clean / len(gvg.edges)) if gvg.edges else 1.0,
+        dict(corr),
     )
