@@ -37,7 +37,7 @@ from hsslam.eval.sweep_table import (
 from hsslam.plot import plot_sweep
 from hsslam.world import hse_layout
 
-from .helpers import ROOT
+from .helpers import ROOT, two_piece_grid
 
 # A tiny world (23 GVG nodes, about a second a run) and a grid of 8 runs. RNNA and its
 # compact variant: DFS on these worlds can take minutes once an association goes wrong.
@@ -449,6 +449,16 @@ def test_refused_world_is_a_record_not_a_crash(tmp_path):
     record = run_one(spec.runs()[0])
     assert record.status.startswith("error: ") and "missing.yaml" in record.status
     assert math.isnan(record.success_rate) and record.mapped_nodes == 0
+
+
+def test_a_sweep_on_a_map_of_two_pieces_maps_the_largest(tmp_path):
+    from hsslam.world import save_map
+
+    path = save_map(two_piece_grid(), tmp_path / "two" / "map.yaml")
+    spec = replace(SPEC, map=path, seeds=1, strategies=("rnna",), uncertainties=(0.05,))
+    record = run_one(spec.runs()[0])
+    assert record.status == "complete"
+    assert (record.gvg_nodes, record.mapped_nodes, record.map_correct) == (5, 5, True)
 
 
 # --- statistics and figures --------------------------------------------------------------------
