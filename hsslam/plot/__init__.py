@@ -4,7 +4,8 @@ Figures are drawn on a bare :class:`matplotlib.figure.Figure` with the Agg canva
 this package never selects a GUI backend and plotting works on headless machines.
 
 - :func:`plot_gvg`: a map with its GVG;
-- :func:`plot_run`: a SLAM run's map, estimated nodes with covariance ellipses, trajectory.
+- :func:`plot_run`: a SLAM run's estimated graph over the true GVG, wrong associations and
+  each node's covariance relative to the node it was reached from.
 """
 
 from hsslam.plot.gvg import plot_gvg

@@ -14,8 +14,8 @@ The ellipses are not the nodes' marginal covariances: after a long exploration t
 dominated by the global heading's uncertainty (a rotation of the whole map about its start,
 hundreds of metres far from it) and hide the map. Each node's ellipse is the covariance of
 its pose relative to the node it was first reached from (:func:`hsslam.geometry.
-relative_covariance`), which leaves out what the two share; the full marginals stay in the
-pose graph (``graph.g2o``) and the covariance notebook.
+relative_covariance`), which leaves out what the two share; the full marginals are
+:meth:`hsslam.backend.PoseGraph.marginal`'s and the covariance notebook's.
 """
 
 from __future__ import annotations
