@@ -120,9 +120,19 @@ class AssociationConfig(_Section):
         (default world, seeds 0-2 at u = 0.2: the same maps at the same cost); where they do
         not (identical blocks, warehouse032) it maps what the single rule breaks. Off: the
         single rule (the new-place test, then ``defer_ratio``).
+    innovation_dof
+        Multi-hypothesis: the degrees of freedom of the Student-t that scores an odometry
+        innovation (match or known move; ``inf``: Gaussian). 8 gives the mean ``d2`` of 4
+        measured on true revisits (chi-square(3): 3) and odds of 1e-2 instead of 1e-4 to the
+        few at ``d2 ~ 20`` (:func:`hsslam.associate.odometry.innovation_log_likelihood`).
     hypothesis_ratio
         Hypotheses less likely than the best by more than this factor are dropped (and an
         interpretation of one arrival is not kept when the best is this much likelier).
+        1e6 (13.8 nats): a true closure after a long loop has a broad innovation and scores
+        some 7 nats below "a new place" at an edge's typical odometry, which the later known
+        moves win back at a nat or two each; at 1e4 the true hypothesis was pruned first
+        (identical blocks u = 0.1 and 0.2: 4 of 5 failed seeds map right at 1e6; a bound of
+        16 at 1e4 mapped 2 of 4).
     max_hypotheses
         The most hypotheses alive at once; the least likely beyond it are dropped.
     scan_near_miss
@@ -149,7 +159,8 @@ class AssociationConfig(_Section):
     new_place_prior: Literal["edges", "uniform"] = "edges"
     far_scan_tests: int = Field(3, ge=0)
     multi_hypothesis: bool = True
-    hypothesis_ratio: float = Field(1e4, gt=1.0)
+    innovation_dof: float = Field(8.0, gt=2.0)
+    hypothesis_ratio: float = Field(1e6, gt=1.0)
     max_hypotheses: int = Field(8, ge=1)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     defer_ambiguous: bool = True

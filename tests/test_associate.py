@@ -626,3 +626,27 @@ def test_mlda_rejects_bad_thresholds_and_duplicates():
             angle_tol=TOL,
             sigma_range=0.05,
         )
+
+
+@given(
+    e=st.tuples(st.floats(-50, 50), st.floats(-50, 50), st.floats(-1, 1)),
+    sd=st.tuples(st.floats(0.1, 30), st.floats(0.1, 30), st.floats(0.01, 0.5)),
+    rho=st.floats(-0.9, 0.9),
+    dof=st.floats(2.5, 100.0),
+)
+def test_innovation_log_likelihood_is_scipys_student_t_and_gaussian(e, sd, rho, dof):
+    """The Student-t score equals scipy's ``multivariate_t.logpdf`` (scale ``S``), and the
+    infinite-dof case scipy's ``multivariate_normal.logpdf``, for any correlated ``S``."""
+    from scipy.stats import multivariate_normal, multivariate_t
+
+    from hsslam.associate.odometry import innovation_log_likelihood
+
+    s = np.diag(sd)
+    corr = np.array([[1.0, rho, 0.0], [rho, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    cov = s @ corr @ s
+    e = np.array(e)
+    d2 = float(e @ np.linalg.solve(cov, e))
+    t = multivariate_t(np.zeros(3), cov, df=dof).logpdf(e)
+    assert innovation_log_likelihood(d2, cov, dof) == pytest.approx(t, rel=1e-9, abs=1e-9)
+    g = multivariate_normal(np.zeros(3), cov).logpdf(e)
+    assert innovation_log_likelihood(d2, cov) == pytest.approx(g, rel=1e-9, abs=1e-9)

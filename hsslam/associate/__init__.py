@@ -37,6 +37,7 @@ from hsslam.associate.odometry import (
     GraphOdometryTest,
     OdometryTest,
     gaussian_log_likelihood,
+    innovation_log_likelihood,
     odometry_probability,
 )
 from hsslam.associate.records import (
@@ -68,6 +69,7 @@ __all__ = [
     "deterministic_alignments",
     "gaussian_log_likelihood",
     "heading_variance",
+    "innovation_log_likelihood",
     "local_to_additive",
     "mlda",
     "odometry_probability",

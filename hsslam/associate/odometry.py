@@ -118,6 +118,7 @@ class GraphOdometryTest:
     covariance: np.ndarray
     depart_heading_var: float = 0.0
     arrive_heading_var: float = 0.0
+    dof: float = math.inf
     _joints: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
     def measurement(self, alignment: Alignment) -> tuple[gtsam.Pose2, np.ndarray]:
@@ -143,8 +144,34 @@ class GraphOdometryTest:
 
     def __call__(self, candidate: int, alignment: Alignment) -> tuple[float, float, float]:
         gate = self.gate(candidate, alignment)
-        loglik = gaussian_log_likelihood(gate.d2, gate.innovation_covariance)
+        loglik = innovation_log_likelihood(gate.d2, gate.innovation_covariance, self.dof)
         return gate.d2, gate.p_value, loglik
+
+
+def innovation_log_likelihood(d2: float, cov: np.ndarray, dof: float = math.inf) -> float:
+    """The log density of an innovation with ``d2 = e^T S^-1 e``: a multivariate Student-t
+    with ``dof`` degrees of freedom and scale ``S`` (Gaussian for ``dof`` infinite).
+
+    Why heavy tails. Measured on the identical-block world (u = 0.1, 299 true revisits) the
+    innovation's ``d2`` has median 2.29 (chi-square(3): 2.37) but mean 3.89 and 7 % beyond
+    the 95 % point: a few true revisits come at ``d2`` of 20 or more, where a Gaussian puts
+    odds of 1e-4 and a t with 8 degrees of freedom (whose mean ``d2``, ``3 nu / (nu - 2)``,
+    is 4) puts 1e-2. Scored as Gaussian, such a true closure fell some 11 nats behind "a new
+    place" and its hypothesis was pruned.
+    """
+    if not math.isfinite(dof):
+        return gaussian_log_likelihood(d2, cov)
+    sign, logdet = np.linalg.slogdet(np.asarray(cov, dtype=float))
+    if sign <= 0:
+        return -math.inf
+    p = 3
+    return float(
+        math.lgamma((dof + p) / 2)
+        - math.lgamma(dof / 2)
+        - 0.5 * p * math.log(dof * math.pi)
+        - 0.5 * logdet
+        - 0.5 * (dof + p) * math.log1p(d2 / dof)
+    )
 
 
 def gaussian_log_likelihood(d2: float, cov: np.ndarray) -> float:

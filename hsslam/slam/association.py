@@ -93,7 +93,8 @@ class Association:
         cfg = self.cfg
         if t.arrival is not self._arrival:
             self._arrival, self._densities, self._vacancies = t.arrival, {}, {}
-        test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
+        dof = cfg.innovation_dof if cfg.multi_hypothesis else math.inf
+        test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree, dof)
         if cfg.multi_hypothesis and cfg.new_place_prior == "edges":
             self._vacancies[id(h)] = (h, self._log_vacancy(h, test, t.arrival.degree))
         return mlda(

@@ -71,9 +71,16 @@ class ArrivalFrontend:
         )
 
     def odometry_test(
-        self, graph: PoseGraph, depart: Visit, odo: np.ndarray, cov: np.ndarray, degree: int
+        self,
+        graph: PoseGraph,
+        depart: Visit,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        degree: int,
+        dof: float = math.inf,
     ) -> GraphOdometryTest:
-        """MLDA's odometry test of this traversal against ``graph``."""
+        """MLDA's odometry test of this traversal against ``graph`` (log-likelihoods from a
+        Student-t with ``dof`` degrees of freedom; Gaussian by default)."""
         return GraphOdometryTest(
             graph,
             depart.node,
@@ -82,6 +89,7 @@ class ArrivalFrontend:
             local_to_additive(cov, odo[2]),
             depart.heading_var,
             heading_variance(self.angle_sigma, degree),
+            dof,
         )
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from hsslam.associate import Alignment, Decision
-from hsslam.associate.odometry import gaussian_log_likelihood
+from hsslam.associate.odometry import innovation_log_likelihood
 from hsslam.config import SLAMConfig
 from hsslam.records import Arrival
 from hsslam.robot.records import Traversal
@@ -118,7 +118,8 @@ class HypothesisStepper:
         if several:
             test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
             gate = test.gate(node, alignment)
-            h.score += gaussian_log_likelihood(gate.d2, gate.innovation_covariance)
+            dof = self.config.association.innovation_dof
+            h.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
             if gate.p_value <= self.config.association.gamma_o:
                 h.flag = "chi2"
         self.backend.add_factor(h, t, visit, arrive, odo, cov, new_node=False)
