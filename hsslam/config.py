@@ -121,10 +121,12 @@ class AssociationConfig(_Section):
         not (identical blocks, warehouse032) it maps what the single rule breaks. Off: the
         single rule (the new-place test, then ``defer_ratio``).
     innovation_dof
-        Multi-hypothesis: the degrees of freedom of the Student-t that scores an odometry
-        innovation (match or known move; ``inf``: Gaussian). 8 gives the mean ``d2`` of 4
-        measured on true revisits (chi-square(3): 3) and odds of 1e-2 instead of 1e-4 to the
-        few at ``d2 ~ 20`` (:func:`hsslam.associate.odometry.innovation_log_likelihood`).
+        Multi-hypothesis: score an odometry innovation (match or known move) by a Student-t
+        with this many degrees of freedom instead of a Gaussian (``None``, the default). True
+        revisits' ``d2`` has heavier tails than chi-square(3) (identical blocks, u = 0.1: mean
+        3.9, 7 % beyond the 95 % point) and 8 fits that mean; but measured on the identical
+        world it was not better overall: with 8, 10/10, 9/10, 10/10 maps right at u = 0.02,
+        0.05, 0.1 and 1 of 3 at 0.2, against 10/10, 10/10, 8/10 and 3 of 3 with the Gaussian.
     hypothesis_ratio
         Hypotheses less likely than the best by more than this factor are dropped (and an
         interpretation of one arrival is not kept when the best is this much likelier).
@@ -159,7 +161,7 @@ class AssociationConfig(_Section):
     new_place_prior: Literal["edges", "uniform"] = "edges"
     far_scan_tests: int = Field(3, ge=0)
     multi_hypothesis: bool = True
-    innovation_dof: float = Field(8.0, gt=2.0)
+    innovation_dof: float | None = Field(None, gt=2.0)
     hypothesis_ratio: float = Field(1e6, gt=1.0)
     max_hypotheses: int = Field(8, ge=1)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)

@@ -157,7 +157,8 @@ def innovation_log_likelihood(d2: float, cov: np.ndarray, dof: float = math.inf)
     the 95 % point: a few true revisits come at ``d2`` of 20 or more, where a Gaussian puts
     odds of 1e-4 and a t with 8 degrees of freedom (whose mean ``d2``, ``3 nu / (nu - 2)``,
     is 4) puts 1e-2. Scored as Gaussian, such a true closure fell some 11 nats behind "a new
-    place" and its hypothesis was pruned.
+    place" and its hypothesis was pruned. (As the SLAM's default the t was not better over a
+    whole sweep, see ``AssociationConfig.innovation_dof``: it is an option.)
     """
     if not math.isfinite(dof):
         return gaussian_log_likelihood(d2, cov)

@@ -93,7 +93,7 @@ class Association:
         cfg = self.cfg
         if t.arrival is not self._arrival:
             self._arrival, self._densities, self._vacancies = t.arrival, {}, {}
-        dof = cfg.innovation_dof if cfg.multi_hypothesis else math.inf
+        dof = cfg.innovation_dof if cfg.multi_hypothesis and cfg.innovation_dof else math.inf
         test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree, dof)
         if cfg.multi_hypothesis and cfg.new_place_prior == "edges":
             self._vacancies[id(h)] = (h, self._log_vacancy(h, test, t.arrival.degree))

@@ -15,6 +15,7 @@ chi-square rejects drops its fork, and one that makes the map non-planar flags i
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, replace
 
@@ -118,7 +119,7 @@ class HypothesisStepper:
         if several:
             test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
             gate = test.gate(node, alignment)
-            dof = self.config.association.innovation_dof
+            dof = self.config.association.innovation_dof or math.inf
             h.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
             if gate.p_value <= self.config.association.gamma_o:
                 h.flag = "chi2"
