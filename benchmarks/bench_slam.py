@@ -129,6 +129,9 @@ def drive(
         except SLAMError:
             status = "diverged"
             break
+        if len(slam.belief) > config.limits.map_growth * len(gvg):
+            status = "diverged"  # as the pipeline stops a map grown past the world
+            break
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     done = len(slam.arrivals)
     metrics = evaluate_run(
