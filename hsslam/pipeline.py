@@ -5,7 +5,15 @@ simulator, drive the SLAM live while logging every record, evaluate against grou
 write the outputs. :func:`replay` feeds the SLAM from a run log instead of the simulator.
 
 Outputs in ``out``: ``summary.json``, ``associations.csv``, ``config.yaml``, ``run.mcap``
-(live runs), ``graph.g2o``, ``trajectory.tum`` and ``map.png``.
+(live runs), ``graph.g2o``, ``trajectory.tum``, ``trajectory_gt.tum`` and ``map.png``.
+
+The two TUM files hold one row per pose of the robot at a node, the start first and then
+every arrival in order, at the same time stamps: simulated seconds, the distance the robot
+has truly driven since the start over ``RobotParams.speed_m_s``. ``trajectory.tum`` is the
+estimate (the map node's pose composed with the robot's heading there, in the map frame);
+``trajectory_gt.tum`` the truth (the true GVG node's position and the robot's true heading,
+world frame). ``evo_ape tum trajectory_gt.tum trajectory.tum --align`` gives the summary's
+``node_ate_m`` (see :mod:`hsslam.eval.metrics`).
 """
 
 from __future__ import annotations
@@ -315,6 +323,7 @@ def run(
         config,
         out,
         began,
+        params.speed_m_s,
         {
             "uncertainty": uncertainty,
             "seed": seed,
@@ -322,6 +331,7 @@ def run(
             "world": {**world.reference(), "piece": piece.summary()},
             "status": status,
             "truncated_log": False,
+            "robot": params.to_dict(),
         },
     )
 
@@ -398,10 +408,11 @@ def replay(
         "world": {**ref, "piece": piece.summary()},
         "status": status,
         "truncated_log": bool(log.truncated),
+        "robot": params.to_dict(),
     }
     if start_node < 0:
         start_node = piece.start_node
-    return _finish(slam, done, start_node, gvg, grid, config, out, began, extra)
+    return _finish(slam, done, start_node, gvg, grid, config, out, began, params.speed_m_s, extra)
 
 
 def _finish(
@@ -413,6 +424,7 @@ def _finish(
     config: SLAMConfig,
     out: Path | None,
     began: float,
+    speed_m_s: float,
     extra: dict[str, Any],
 ) -> RunResult:
     report = slam.report()
@@ -433,6 +445,7 @@ def _finish(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         _write_outputs(slam, report, summary, metrics, traversals, grid, gvg, config, out)
+        _write_trajectories(slam, traversals, start_node, gvg, speed_m_s, out)
     return RunResult(summary, slam, metrics, truths, out, grid, gvg, traversals)
 
 
@@ -469,6 +482,7 @@ def _summary(
         "max_open_nodes": report.max_open_nodes,
         "open_nodes_after_new": list(report.open_after_new),
         "node_ate_m": metrics.node_ate_m,
+        "map_node_ate_m": metrics.map_node_ate_m,
         "wall_time_s": wall,
         "step_time_ms": {
             "median": float(np.median(times)) if len(times) else math.nan,
@@ -536,10 +550,6 @@ def _write_outputs(
     config.to_yaml(out / "config.yaml")
     _write_associations(out / "associations.csv", list(report.arrivals[: len(truths)]), truths)
     slam.graph.write_g2o(out / "graph.g2o")
-    from hsslam.backend.tum import write_tum
-
-    traj = slam.trajectory()
-    write_tum(out / "trajectory.tum", traj, list(range(len(traj))))
     from hsslam.plot import plot_run
 
     start_pose = (
@@ -549,6 +559,44 @@ def _write_outputs(
     )
     plot_run(
         grid, gvg, slam, np.asarray(start_pose), out / "map.png", summary=summary, metrics=metrics
+    )
+
+
+def _write_trajectories(
+    slam: HSSLAM,
+    traversals: list[Traversal],
+    start_node: int,
+    gvg: GVG,
+    speed_m_s: float,
+    out: Path,
+) -> None:
+    """``trajectory.tum`` and ``trajectory_gt.tum`` (see the module docstring)."""
+    from hsslam.backend.tum import write_tum
+
+    traj = slam.trajectory()
+    n = min(len(traj), len(traversals) + 1)
+    stamps = pose_times(traversals, speed_m_s)[:n]
+    write_tum(out / "trajectory.tum", traj[:n], stamps)
+    write_tum(out / "trajectory_gt.tum", true_node_poses(traversals, start_node, gvg)[:n], stamps)
+
+
+def pose_times(traversals: list[Traversal], speed_m_s: float) -> np.ndarray:
+    """Simulated time (seconds) of the robot at the start and at each arrival: the distance
+    truly driven since the start (metres) over ``speed_m_s``."""
+    driven = np.cumsum([0.0, *(_true_length(t) for t in traversals)])
+    return driven / speed_m_s
+
+
+def true_node_poses(traversals: list[Traversal], start_node: int, gvg: GVG) -> np.ndarray:
+    """``(len(traversals) + 1, 3)`` world poses: the position of the true GVG node the robot
+    was at (the start, then each arrival) and its true heading there (radians)."""
+    headings = [t.truth.start_pose[2] for t in traversals[:1]]
+    headings += [t.truth.end_pose[2] for t in traversals]
+    nodes = [start_node, *(t.truth.to_node for t in traversals)]
+    if not traversals:
+        headings = [0.0]
+    return np.array(
+        [[*gvg.node(n).xy, h] for n, h in zip(nodes, headings, strict=True)], dtype=float
     )
 
 

@@ -135,3 +135,45 @@ def test_clean_fraction_of_a_broken_run():
     assert m.first_error == 2
     assert m.clean_fraction == pytest.approx(2 / 4)
     assert m.success_rate == pytest.approx(3 / 4)
+
+
+def test_node_ate_is_over_poses_at_nodes_and_map_node_ate_over_nodes():
+    gvg = triangle_gvg()
+    # Visits 0 -> 1 -> 0 -> 1 -> 2: nodes 0 and 1 twice, node 2 once; node 2's estimate is
+    # 3 m off along x, the others exact.
+    arrivals = [
+        A(0, True, "new", 1),
+        A(1, False, "known", 0),
+        A(2, False, "known", 1),
+        A(3, True, "new", 2),
+    ]
+    truths = [1, 0, 1, 2]
+    est = {m: np.array([*gvg.node(m).xy, 0.0]) for m in range(3)}
+    est[2] = est[2] + np.array([3.0, 0.0, 0.0])
+    m = evaluate_run(arrivals, truths, 0, [(0, 1), (1, 2)], False, est, gvg)
+    xy = {n: gvg.node(n).xy for n in range(3)}
+    visits = [0, 1, 0, 1, 2]
+    by_pose = se2_alignment_rmse(
+        np.array([est[n][:2] for n in visits]), np.array([xy[n] for n in visits])
+    )
+    by_node = se2_alignment_rmse(
+        np.array([est[n][:2] for n in range(3)]), np.array([xy[n] for n in range(3)])
+    )
+    assert m.node_ate_m == pytest.approx(by_pose, rel=1e-12)
+    assert m.map_node_ate_m == pytest.approx(by_node, rel=1e-12)
+    # Revisits of the exact nodes weigh the one bad node down.
+    assert 0.1 < m.node_ate_m < m.map_node_ate_m
+
+
+def test_node_ate_counts_a_false_match_where_the_robot_truly_was():
+    gvg = triangle_gvg()
+    arrivals = [A(0, True, "new", 1), A(1, True, "match", 0)]  # truly at node 2, not 0
+    truths = [1, 2]
+    est = {m: np.array([*gvg.node(m).xy, 0.0]) for m in range(2)}
+    m = evaluate_run(arrivals, truths, 0, [(0, 1), (1, 0)], False, est, gvg)
+    assert m.map_node_ate_m == pytest.approx(0.0, abs=1e-9)  # the map nodes sit right
+    want = se2_alignment_rmse(
+        np.array([est[0][:2], est[1][:2], est[0][:2]]),
+        np.array([gvg.node(0).xy, gvg.node(1).xy, gvg.node(2).xy]),
+    )
+    assert m.node_ate_m == pytest.approx(want, rel=1e-12) and m.node_ate_m > 1.0

@@ -18,6 +18,19 @@ among the associations, of the first one that is not correct; ``None`` if there 
 ``clean_fraction``, the associations made correctly before it over the world's GVG edges (a
 correct run makes one association per edge, so it reads "share of the mapping done before
 the map broke"; 1.0 for a correct run).
+
+Two position errors, both RMSEs after the best rigid (rotation + translation) fit of the
+estimates onto the truth, in metres:
+
+- ``node_ate_m``, the absolute trajectory error at the nodes: over every pose of the robot at
+  a node (the start and each arrival, in order), the estimate of the map node the SLAM put it
+  at against the true GVG node it was at. A node visited five times counts five times. This
+  is what ``evo_ape tum trajectory_gt.tum trajectory.tum --align`` computes from a run's TUM
+  files (the same poses, see :mod:`hsslam.pipeline`), and a false match counts at the place
+  the robot truly was.
+- ``map_node_ate_m``, the error of the map: over the map nodes, each once, its estimate
+  against the true node of the arrival that created it (what ``node_ate_m`` meant before
+  the TUM ground truth was written; the two differ by the weighting of revisits).
 """
 
 from __future__ import annotations
@@ -60,6 +73,7 @@ class RunMetrics:
     first_error: int | None = None
     clean_fraction: float = 1.0
     correspondence: dict[int, int] = field(default_factory=dict)
+    map_node_ate_m: float = float("nan")
 
 
 def first_error(verdicts: list[str]) -> int | None:
@@ -168,19 +182,39 @@ def evaluate_run(
     counts, verdicts, corr = classify_associations(arrivals, true_nodes, start_true_node)
     success = counts.correct / counts.total if counts.total else 1.0
     correct_map = map_equals_gvg(map_edges, corr, gvg, all_closed)
-    ids = [m for m in sorted(estimates) if m in corr]
-    est = np.array([estimates[m][:2] for m in ids]).reshape(-1, 2)
-    tru = np.array([gvg.node(corr[m]).xy for m in ids]).reshape(-1, 2)
     first = first_error(verdicts)
     clean = counts.correct if first is None else first
+    visits = [0, *(a.map_node for a in arrivals)]
     return RunMetrics(
         counts,
         success,
         correct_map,
-        se2_alignment_rmse(est, tru),
+        node_ate(visits, [start_true_node, *true_nodes], estimates, gvg),
         list(true_nodes),
         verdicts,
         first,
         min(1.0, clean / len(gvg.edges)) if gvg.edges else 1.0,
         dict(corr),
+        map_node_ate(estimates, corr, gvg),
     )
+
+
+def node_ate(
+    map_nodes: list[int], true_nodes: list[int], estimates: dict[int, np.ndarray], gvg: GVG
+) -> float:
+    """``node_ate_m`` (see the module docstring): the aligned RMSE (metres) over the robot's
+    poses at nodes, ``map_nodes[i]`` (the map node of pose ``i``) against ``true_nodes[i]``
+    (its GVG node); a pose whose map node has no estimate is left out."""
+    pairs = [(m, t) for m, t in zip(map_nodes, true_nodes, strict=True) if m in estimates]
+    est = np.array([estimates[m][:2] for m, _ in pairs]).reshape(-1, 2)
+    tru = np.array([gvg.node(t).xy for _, t in pairs]).reshape(-1, 2)
+    return se2_alignment_rmse(est, tru)
+
+
+def map_node_ate(estimates: dict[int, np.ndarray], corr: dict[int, int], gvg: GVG) -> float:
+    """``map_node_ate_m`` (see the module docstring): the aligned RMSE (metres) over the
+    map nodes with a true node in ``corr``, each once."""
+    ids = [m for m in sorted(estimates) if m in corr]
+    est = np.array([estimates[m][:2] for m in ids]).reshape(-1, 2)
+    tru = np.array([gvg.node(corr[m]).xy for m in ids]).reshape(-1, 2)
+    return se2_alignment_rmse(est, tru)

@@ -78,6 +78,13 @@ class RobotParams:
     cov_floor
         ``(sigma_xy, sigma_theta)`` (metres, radians) added in quadrature to the covariance
         diagonal so that it is invertible even with ``k = 0``.
+    speed_m_s
+        The robot's driving speed (metres per second) that turns distance into simulated
+        time: the simulator has no clock, so a pose's time stamp (``trajectory.tum``,
+        ``trajectory_gt.tum``) is the distance its centre has truly driven since the start
+        divided by this speed. 1 m/s by default, a walking-pace ground robot; it changes no
+        estimate, only the time axis of exports. Logs written before it existed read with
+        the default.
     """
 
     wheelbase: float = 0.5
@@ -92,9 +99,10 @@ class RobotParams:
     angle_sigma: float = 0.02
     second_order: bool = True
     cov_floor: tuple[float, float] = (1e-3, 1e-5)
+    speed_m_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("wheelbase", "wheel_radius", "step", "max_range"):
+        for name in ("wheelbase", "wheel_radius", "step", "max_range", "speed_m_s"):
             _positive(name, getattr(self, name))
         for name in ("k_r", "k_l", "range_sigma", "angle_sigma"):
             _non_negative(name, getattr(self, name))
