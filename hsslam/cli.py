@@ -142,14 +142,24 @@ def _report(result, out: Path) -> None:
             f"({piece['nodes']} nodes, from node {piece['start_node']}); "
             f"{piece['left_out_nodes']} GVG nodes outside it left out"
         )
+    if s.get("ground_truth", True):
+        truth = (
+            f"associations: {a['correct']} correct, {a['false_match']} false, "
+            f"{a['missed_match']} missed, {a['ambiguous']} ambiguous; "
+            f"success {100 * s['success_rate']:.1f} %; "
+            f"map {'correct' if s['map_correct'] else 'WRONG'}; "
+            f"travel {s['travel_length_m'] / 1000:.1f} km; "
+        )
+        ate = f"node ATE {s['node_ate_m']:.1f} m; "
+    else:
+        truth = f"no ground truth ({s['ground_truth_note']}); "
+        truth += f"odometric travel {s['odometric_travel_m'] / 1000:.1f} km; "
+        ate = ""
     typer.echo(
         f"{s['mapped_nodes']} nodes mapped of {s['gvg_nodes']} GVG nodes, {s['arrivals']} arrivals; "
-        f"associations: {a['correct']} correct, {a['false_match']} false, {a['missed_match']} missed, "
-        f"{a['ambiguous']} ambiguous; success {100 * s['success_rate']:.1f} %; "
-        f"map {'correct' if s['map_correct'] else 'WRONG'}; travel {s['travel_length_m'] / 1000:.1f} km; "
-        f"max open nodes {s['max_open_nodes']}; "
+        f"{truth}max open nodes {s['max_open_nodes']}; "
         f"hypotheses alive at most {s.get('hypotheses', {}).get('max_alive', 1)}; "
-        f"node ATE {s['node_ate_m']:.1f} m; {s['wall_time_s']:.1f} s"
+        f"{ate}{s['wall_time_s']:.1f} s"
     )
     if s.get("first_error_association") is not None:
         typer.echo(
@@ -158,7 +168,10 @@ def _report(result, out: Path) -> None:
         )
     if s.get("status", "complete") != "complete":
         typer.echo(f"note: {s['status']}", err=True)
-    typer.echo(f"wrote {out}/summary.json, associations.csv, map.png, graph.g2o, trajectory.tum")
+    gt = ", trajectory_gt.tum" if s.get("ground_truth", True) else ""
+    typer.echo(
+        f"wrote {out}/summary.json, associations.csv, map.png, graph.g2o, trajectory.tum{gt}"
+    )
 
 
 @app.command("run")

@@ -14,6 +14,12 @@ estimate (the map node's pose composed with the robot's heading there, in the ma
 ``trajectory_gt.tum`` the truth (the true GVG node's position and the robot's true heading,
 world frame). ``evo_ape tum trajectory_gt.tum trajectory.tum --align`` gives the summary's
 ``node_ate_m`` (see :mod:`hsslam.eval.metrics`).
+
+A log without ground truth (no ``/hsslam/truth`` record before some traversal: a real
+robot's) replays all the same: the map, ``graph.g2o``, ``trajectory.tum`` (stamped with the
+*odometric* distance over the speed) and a summary with ``"ground_truth": false``, the reason
+in ``ground_truth_note`` and every ground-truth figure (associations, success, map
+correctness, true travel, the ATEs) ``null``; no ``trajectory_gt.tum``.
 """
 
 from __future__ import annotations
@@ -174,7 +180,7 @@ class RunResult:
 
     summary: dict[str, Any]
     slam: HSSLAM
-    metrics: RunMetrics
+    metrics: RunMetrics | None  # None for a log without ground truth
     truths: list[int]
     out: Path | None
     grid: OccupancyGrid
@@ -385,9 +391,9 @@ def replay(
     slam = slam_for(params, config, grid.resolution)
     slam.start(log.start)
     status = "complete"
-    if log.traversals and log.traversals[0].truth is None:
-        raise LogError(f"{source}: the log has no ground truth topic; it cannot be evaluated")
-    start_node = log.traversals[0].truth.from_node if log.traversals else -1
+    no_truth = _missing_truth(log.traversals)
+    first_truth = log.traversals[0].truth if log.traversals and no_truth is None else None
+    start_node = -1 if first_truth is None else first_truth.from_node
     done: list[Traversal] = []
     with _progress(len(log.traversals), progress, "replay") as bar:
         for t in log.traversals:
@@ -412,7 +418,22 @@ def replay(
     }
     if start_node < 0:
         start_node = piece.start_node
-    return _finish(slam, done, start_node, gvg, grid, config, out, began, params.speed_m_s, extra)
+    return _finish(
+        slam, done, start_node, gvg, grid, config, out, began, params.speed_m_s, extra, no_truth
+    )
+
+
+def _missing_truth(traversals: list[Traversal]) -> str | None:
+    """Why a log's traversals cannot be evaluated, or ``None`` when every one has its truth."""
+    missing = [t.step for t in traversals if t.truth is None]
+    if not missing:
+        return None
+    if len(missing) == len(traversals):
+        return "the log has no ground truth records (topic /hsslam/truth)"
+    return (
+        f"{len(missing)} of {len(traversals)} traversals have no ground truth record "
+        f"(the first at step {missing[0]})"
+    )
 
 
 def _finish(
@@ -426,47 +447,44 @@ def _finish(
     began: float,
     speed_m_s: float,
     extra: dict[str, Any],
+    no_truth: str | None = None,
 ) -> RunResult:
     report = slam.report()
     # A traversal the SLAM could not take (a run stopped as diverged) has no arrival.
     traversals = traversals[: len(report.arrivals)]
-    truths = [t.truth.to_node for t in traversals]
-    metrics = evaluate_run(
-        list(report.arrivals),
-        truths,
-        start_node,
-        list(report.map_edges),
-        report.open_nodes == 0,
-        report.estimates,
-        gvg,
-    )
+    truths: list[int] = []
+    metrics: RunMetrics | None = None
+    if no_truth is None:
+        truths = [t.truth.to_node for t in traversals]
+        metrics = evaluate_run(
+            list(report.arrivals),
+            truths,
+            start_node,
+            list(report.map_edges),
+            report.open_nodes == 0,
+            report.estimates,
+            gvg,
+        )
     wall = time.perf_counter() - began
     summary = _summary(report, metrics, gvg, traversals, config, wall, extra)
+    summary["ground_truth"] = no_truth is None
+    if no_truth is not None:
+        summary["ground_truth_note"] = no_truth
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         _write_outputs(slam, report, summary, metrics, traversals, grid, gvg, config, out)
-        _write_trajectories(slam, traversals, start_node, gvg, speed_m_s, out)
+        _write_trajectories(slam, traversals, start_node, gvg, speed_m_s, out, metrics is not None)
     return RunResult(summary, slam, metrics, truths, out, grid, gvg, traversals)
 
 
-def _summary(
-    report: SLAMReport,
-    metrics: RunMetrics,
-    gvg: GVG,
-    traversals: list[Traversal],
-    config: SLAMConfig,
-    wall: float,
-    extra: dict[str, Any],
-) -> dict[str, Any]:
-    times = np.array(report.step_times_s) * 1000.0
+def _truth_figures(metrics: RunMetrics | None, traversals: list[Traversal]) -> dict[str, Any]:
+    """The summary's ground-truth figures; all ``None`` without ground truth."""
+    if metrics is None:
+        keys = ("associations", "success_rate", "map_correct", "first_error_association")
+        keys += ("clean_fraction", "travel_length_m", "node_ate_m", "map_node_ate_m")
+        return dict.fromkeys(keys)
     a = metrics.associations
-    travel = float(sum(_true_length(t) for t in traversals))
-    hyp = report.hypotheses
     return {
-        "gvg_nodes": len(gvg),
-        "gvg_edges": len(gvg.edges),
-        "mapped_nodes": report.mapped_nodes,
-        "arrivals": len(traversals),
         "associations": {
             "correct": a.correct,
             "false_match": a.false_match,
@@ -477,12 +495,40 @@ def _summary(
         "map_correct": metrics.map_correct,
         "first_error_association": metrics.first_error,
         "clean_fraction": metrics.clean_fraction,
-        "travel_length_m": travel,
+        "travel_length_m": float(sum(_true_length(t) for t in traversals)),
+        "node_ate_m": metrics.node_ate_m,
+        "map_node_ate_m": metrics.map_node_ate_m,
+    }
+
+
+def _summary(
+    report: SLAMReport,
+    metrics: RunMetrics | None,
+    gvg: GVG,
+    traversals: list[Traversal],
+    config: SLAMConfig,
+    wall: float,
+    extra: dict[str, Any],
+) -> dict[str, Any]:
+    times = np.array(report.step_times_s) * 1000.0
+    truth = _truth_figures(metrics, traversals)
+    hyp = report.hypotheses
+    return {
+        "gvg_nodes": len(gvg),
+        "gvg_edges": len(gvg.edges),
+        "mapped_nodes": report.mapped_nodes,
+        "arrivals": len(traversals),
+        "associations": truth["associations"],
+        "success_rate": truth["success_rate"],
+        "map_correct": truth["map_correct"],
+        "first_error_association": truth["first_error_association"],
+        "clean_fraction": truth["clean_fraction"],
+        "travel_length_m": truth["travel_length_m"],
         "odometric_travel_m": report.odometric_travel_m,
         "max_open_nodes": report.max_open_nodes,
         "open_nodes_after_new": list(report.open_after_new),
-        "node_ate_m": metrics.node_ate_m,
-        "map_node_ate_m": metrics.map_node_ate_m,
+        "node_ate_m": truth["node_ate_m"],
+        "map_node_ate_m": truth["map_node_ate_m"],
         "wall_time_s": wall,
         "step_time_ms": {
             "median": float(np.median(times)) if len(times) else math.nan,
@@ -538,24 +584,28 @@ def _write_outputs(
     slam: HSSLAM,
     report: SLAMReport,
     summary: dict[str, Any],
-    metrics: RunMetrics,
+    metrics: RunMetrics | None,
     traversals: list[Traversal],
     grid: OccupancyGrid,
     gvg: GVG,
     config: SLAMConfig,
     out: Path,
 ) -> None:
-    truths = metrics.true_nodes_of_arrivals
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     config.to_yaml(out / "config.yaml")
-    _write_associations(out / "associations.csv", list(report.arrivals[: len(truths)]), truths)
+    arrivals = list(report.arrivals[: len(traversals)])
+    truths = None if metrics is None else metrics.true_nodes_of_arrivals
+    _write_associations(out / "associations.csv", arrivals, truths)
     slam.graph.write_g2o(out / "graph.g2o")
     from hsslam.plot import plot_run
 
+    first = traversals[0].truth if traversals else None
+    # Without truth the map frame is drawn from the world's start node, heading 0 (a guess).
+    start_node = summary.get("world", {}).get("piece", {}).get("start_node")
     start_pose = (
-        traversals[0].truth.start_pose
-        if traversals
-        else np.array([*gvg.node(gvg.node_ids[0]).xy, 0.0])
+        first.start_pose
+        if first is not None
+        else np.array([*gvg.node(gvg.node_ids[0] if start_node is None else start_node).xy, 0.0])
     )
     plot_run(
         grid, gvg, slam, np.asarray(start_pose), out / "map.png", summary=summary, metrics=metrics
@@ -569,22 +619,27 @@ def _write_trajectories(
     gvg: GVG,
     speed_m_s: float,
     out: Path,
+    truth: bool = True,
 ) -> None:
-    """``trajectory.tum`` and ``trajectory_gt.tum`` (see the module docstring)."""
+    """``trajectory.tum`` and, with ``truth``, ``trajectory_gt.tum`` (see the module
+    docstring)."""
     from hsslam.backend.tum import write_tum
 
     traj = slam.trajectory()
     n = min(len(traj), len(traversals) + 1)
-    stamps = pose_times(traversals, speed_m_s)[:n]
+    stamps = pose_times(traversals, speed_m_s, truth)[:n]
     write_tum(out / "trajectory.tum", traj[:n], stamps)
-    write_tum(out / "trajectory_gt.tum", true_node_poses(traversals, start_node, gvg)[:n], stamps)
+    if truth:
+        gt = true_node_poses(traversals, start_node, gvg)[:n]
+        write_tum(out / "trajectory_gt.tum", gt, stamps)
 
 
-def pose_times(traversals: list[Traversal], speed_m_s: float) -> np.ndarray:
-    """Simulated time (seconds) of the robot at the start and at each arrival: the distance
-    truly driven since the start (metres) over ``speed_m_s``."""
-    driven = np.cumsum([0.0, *(_true_length(t) for t in traversals)])
-    return driven / speed_m_s
+def pose_times(traversals: list[Traversal], speed_m_s: float, truth: bool = True) -> np.ndarray:
+    """Time (seconds) of the robot at the start and at each arrival: the distance driven
+    since the start (metres; the true distance, or the odometric one without ``truth``)
+    over ``speed_m_s``."""
+    lengths = (_true_length(t) if truth else t.length for t in traversals)
+    return np.cumsum([0.0, *lengths]) / speed_m_s
 
 
 def true_node_poses(traversals: list[Traversal], start_node: int, gvg: GVG) -> np.ndarray:
@@ -600,11 +655,13 @@ def true_node_poses(traversals: list[Traversal], start_node: int, gvg: GVG) -> n
     )
 
 
-def _write_associations(path: Path, arrivals: list[Arrival], truths: list[int]) -> None:
+def _write_associations(path: Path, arrivals: list[Arrival], truths: list[int] | None) -> None:
+    """One row per arrival; ``true_node`` is empty without ground truth."""
+    column: list[int | str] = [""] * len(arrivals) if truths is None else list(truths)
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["step", "through_unexplored", "outcome", "map_node", "true_node", "candidates"])
-        for a, true in zip(arrivals, truths, strict=True):
+        for a, true in zip(arrivals, column, strict=True):
             cands = ";".join(f"{k}={v}" for k, v in a.candidates.items())
             w.writerow(
                 [a.step, str(a.through_unexplored).lower(), a.outcome, a.map_node, true, cands]

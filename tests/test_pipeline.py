@@ -95,3 +95,86 @@ def test_evo_ape_rmse_equals_node_ate(small_run, tmp_path):
     assert stats["rmse"] == pytest.approx(node_ate, rel=1e-6)
     written = json.loads((out / "summary.json").read_text())["node_ate_m"]
     assert stats["rmse"] == pytest.approx(written, rel=1e-6)
+
+
+def strip_truth(src: Path, dst: Path) -> int:
+    """Copy the run log ``src`` to ``dst`` without its /hsslam/truth channel (as a real
+    robot's recorder would write it), with the mcap library; returns the messages dropped."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    dropped = 0
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader = make_reader(f)
+        writer = Writer(g)
+        writer.start(profile=reader.get_header().profile, library="hsslam tests")
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic == "/hsslam/truth":
+                dropped += 1
+                continue
+            if schema.id not in schema_ids:
+                schema_ids[schema.id] = writer.register_schema(
+                    schema.name, schema.encoding, schema.data
+                )
+            if channel.id not in channel_ids:
+                channel_ids[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_ids[schema.id],
+                    dict(channel.metadata),
+                )  # fmt: skip
+            writer.add_message(
+                channel_ids[channel.id], message.log_time, message.data, message.publish_time,
+                message.sequence,
+            )  # fmt: skip
+        writer.finish()
+    return dropped
+
+
+def test_a_log_without_truth_replays_with_exit_0(tmp_path, capsys):
+    from hsslam.cli import main
+    from hsslam.logs import read_run_log
+
+    log = tmp_path / "no_truth.mcap"
+    assert strip_truth(ROOT / "data" / "small_run" / "run.mcap", log) == 32
+    read = read_run_log(log)
+    assert len(read.traversals) == 32 and all(t.truth is None for t in read.traversals)
+    out = tmp_path / "replay"
+    code = main(["replay", str(log), "--map", str(MAP), "--out", str(out), "--no-progress"])
+    stdout, err = capsys.readouterr()
+    assert code == 0, err
+    assert "no ground truth (the log has no ground truth records" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ground_truth"] is False
+    assert (
+        summary["ground_truth_note"] == "the log has no ground truth records (topic /hsslam/truth)"
+    )
+    for key in ("associations", "success_rate", "map_correct", "node_ate_m", "travel_length_m"):
+        assert summary[key] is None, key
+    # The SLAM's own figures are the ones of the same log with truth (it never reads truth).
+    recorded = json.loads((ROOT / "data" / "small_run" / "summary.json").read_text())
+    assert summary["mapped_nodes"] == recorded["mapped_nodes"] == 8
+    assert summary["arrivals"] == 32
+    assert summary["odometric_travel_m"] == pytest.approx(recorded["odometric_travel_m"])
+    for name in ("graph.g2o", "trajectory.tum", "map.png", "associations.csv", "config.yaml"):
+        assert (out / name).stat().st_size > 0, name
+    assert not (out / "trajectory_gt.tum").exists()
+    est = _tum(out / "trajectory.tum")
+    assert len(est) == 33
+    assert est[-1, 0] == pytest.approx(summary["odometric_travel_m"] / 1.0, rel=1e-9)
+    rows = (out / "associations.csv").read_text().splitlines()
+    assert len(rows) == 33 and all(r.split(",")[4] == "" for r in rows[1:])
+
+
+def test_a_log_with_some_truth_missing_is_not_evaluated():
+    import dataclasses
+
+    from hsslam.logs import read_run_log
+    from hsslam.pipeline import _missing_truth
+
+    traversals = read_run_log(ROOT / "data" / "small_run" / "run.mcap").traversals
+    assert _missing_truth(traversals) is None
+    part = [dataclasses.replace(t, truth=None) if t.step >= 5 else t for t in traversals]
+    assert _missing_truth(part) == (
+        "27 of 32 traversals have no ground truth record (the first at step 5)"
+    )

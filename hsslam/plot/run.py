@@ -297,6 +297,11 @@ def _title(summary: dict[str, Any] | None, n_sigma: float) -> str:
     )
     if not summary:
         return f"HS-SLAM run\n{note}"
+    if summary.get("ground_truth") is False:
+        return (
+            f"HS-SLAM: {summary.get('mapped_nodes')} nodes mapped, no ground truth (map frame "
+            f"drawn from the start node, heading unknown)\n{note}"
+        )
     rate = summary.get("success_rate")
     rate_text = f"{100 * rate:.1f} %" if isinstance(rate, float) else "n/a"
     return (
