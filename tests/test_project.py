@@ -26,3 +26,20 @@ def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     assert _quick_start_commands()[1] in ci.splitlines()
     assert "5" in ci and "exit" in ci  # pytest's "no tests" status is handled
+
+
+def test_package_is_typed_and_its_marker_is_shipped():
+    import tomllib
+
+    assert (ROOT / "hsslam" / "py.typed").is_file()
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "py.typed" in project["tool"]["setuptools"]["package-data"]["hsslam"]
+
+
+def test_version_is_the_projects():
+    import tomllib
+
+    import hsslam
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert hsslam.__version__ == project["project"]["version"]
