@@ -7,8 +7,14 @@ the path-comparison method (PC-method) calibrates odometry, and multi-layered da
 association (MLDA) decides whether a node is new or one already seen.
 """
 
+import logging
+
 from hsslam.errors import HSSLAMError
 
 __version__ = "0.1.0"
+
+# A library logs and leaves the output to the application: nothing is printed unless the
+# application configures logging (the ``hsslam`` command does; ``-v``/``-q`` set the level).
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __all__ = ["HSSLAMError", "__version__"]

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import logging
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -20,6 +21,68 @@ app = typer.Typer(
 )
 world_app = typer.Typer(help="Generate worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from hsslam import __version__
+
+        typer.echo(f"hsslam {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _global_options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_print_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+    verbose: Annotated[
+        int,
+        typer.Option(
+            "--verbose",
+            "-v",
+            count=True,
+            help="Log what the run does on stderr: -v the milestones, -vv every arrival.",
+        ),
+    ] = 0,
+    quiet: Annotated[
+        bool,
+        typer.Option("--quiet", "-q", help="Log errors only, and draw no progress bar."),
+    ] = False,
+) -> None:
+    _configure_logging(logging.ERROR if quiet else _LEVELS[min(verbose, 2)])
+
+
+_LEVELS = (logging.WARNING, logging.INFO, logging.DEBUG)
+
+
+class _CLIHandler(logging.StreamHandler):
+    """The handler the command installs on the ``hsslam`` logger (one, replaced per call)."""
+
+
+def _configure_logging(level: int) -> None:
+    """Log records of ``level`` and above from the library to stderr, one line each."""
+    _reset_logging()
+    log = logging.getLogger("hsslam")
+    handler = _CLIHandler(sys.stderr)
+    fmt = "hsslam: %(levelname)s: %(message)s"
+    if level <= logging.DEBUG:
+        fmt = "hsslam: %(levelname)s: %(name)s: %(message)s"
+    handler.setFormatter(logging.Formatter(fmt))
+    log.addHandler(handler)
+    log.setLevel(level)
+
+
+def _reset_logging() -> None:
+    """Undo :func:`_configure_logging` (a command run in-process leaves no handler behind)."""
+    log = logging.getLogger("hsslam")
+    for old in [h for h in log.handlers if isinstance(h, _CLIHandler)]:
+        log.removeHandler(old)
+    log.setLevel(logging.NOTSET)
+
 
 OutDir = Annotated[Path, typer.Option("--out", help="Output directory (created if missing).")]
 Blocks = Annotated[
@@ -414,6 +477,8 @@ def main(argv: list[str] | None = None) -> int:
     except (typer.Abort, KeyboardInterrupt):
         typer.echo("hsslam: interrupted", err=True)
         return 130
+    finally:
+        _reset_logging()
     return result if isinstance(result, int) else 0
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
+import logging
 import math
 import platform
 import time
@@ -51,6 +52,8 @@ from hsslam.robot.kinematics import SystematicError
 from hsslam.robot.records import Traversal
 from hsslam.slam import HSSLAM, SLAMError, SLAMReport
 from hsslam.world import OccupancyGrid, hse, load_map
+
+logger = logging.getLogger(__name__)
 
 
 def map_reference(path: Path) -> dict[str, Any]:
@@ -244,12 +247,52 @@ def slam_for(params: RobotParams, config: SLAMConfig, map_resolution: float = 0.
     return HSSLAM(config, model, angle_sigma=params.angle_sigma, range_sigma=scan_sigma)
 
 
-def _progress(total: int, enabled: bool, desc: str):
-    from tqdm import tqdm
+def _progress(total: int | None, enabled: bool, desc: str):
+    """A live run's bar counts arrivals with no total (RNNA drives as many edges as it needs,
+    and the step limit is far off); a replay's counts its log's traversals."""
+    from hsslam.progress import progress_bar
 
-    return tqdm(
-        total=total, disable=not enabled, desc=desc, unit="edge", leave=False, dynamic_ncols=True
-    )
+    return progress_bar(total, enabled, desc, "arrival")
+
+
+class _Narrator:
+    """A SLAM observer that logs a run as it goes: every arrival at DEBUG, re-calibrations,
+    forks and commits of map hypotheses at INFO (read from the SLAM's own counters)."""
+
+    def __init__(self, slam: HSSLAM) -> None:
+        self.slam = slam
+        self.calibrations = 0
+        self.alive = 1
+        self.commits = 0
+
+    def __call__(self, t: Traversal, arrival: Arrival, decision: Any) -> None:
+        logger.debug(
+            "step %d: %s at map node %d, candidates %s",
+            t.step,
+            arrival.outcome,
+            arrival.map_node,
+            arrival.candidates or "-",
+        )
+        calibrations = self.slam.calibration.calibrations
+        for c in calibrations[self.calibrations :]:
+            logger.info(
+                "step %d: PC-method calibration from %d round trips: E_d %.5f, E_b %.5f, "
+                "k_r %.3g m, k_l %.3g m",
+                c.step,
+                c.round_trips,
+                c.E_d,
+                c.E_b,
+                c.k_r,
+                c.k_l,
+            )
+        self.calibrations = len(calibrations)
+        stats = self.slam.hypotheses.stats()
+        alive = len(self.slam.hypotheses.alive)
+        if alive > 1 and alive != self.alive:
+            logger.info("step %d: %d map hypotheses alive", t.step, alive)
+        if stats.commits > self.commits:
+            logger.info("step %d: committed to one map hypothesis", t.step)
+        self.alive, self.commits = alive, stats.commits
 
 
 def run(
@@ -276,6 +319,8 @@ def run(
     params = RobotParams.from_uncertainty(uncertainty, gvg, systematic=systematic)
     sim = Simulator(grid, gvg, params, seed=seed, start_node=piece.start_node)
     slam = slam_for(params, config, grid.resolution)
+    slam.observers.append(_Narrator(slam))
+    _log_setup("run", gvg, params, uncertainty)
     header = {
         "world": world.reference(),
         "robot": params.to_dict(),
@@ -294,7 +339,7 @@ def run(
         if out is not None
         else None
     )
-    with _closing(log), _progress(2 * len(gvg.edges), progress, "mapping") as bar:
+    with _closing(log), _progress(None, progress, "mapping") as bar:
         first = sim.observe()
         if log is not None:
             log.write_start(first)
@@ -319,7 +364,9 @@ def run(
                 status = f"diverged: {exc}"
                 break
             bar.update(1)
-            bar.set_postfix(nodes=len(slam.belief), open=slam.belief.n_open())
+            bar.set_postfix(
+                nodes=len(slam.belief), open=slam.belief.n_open(), km=f"{slam.travel_m / 1e3:.1f}"
+            )
     return _finish(
         slam,
         traversals,
@@ -389,6 +436,8 @@ def replay(
             else SLAMConfig()
         )
     slam = slam_for(params, config, grid.resolution)
+    slam.observers.append(_Narrator(slam))
+    _log_setup(f"replay of {log_path}", gvg, params, log.header.extra.get("uncertainty"))
     slam.start(log.start)
     status = "complete"
     no_truth = _missing_truth(log.traversals)
@@ -420,6 +469,21 @@ def replay(
         start_node = piece.start_node
     return _finish(
         slam, done, start_node, gvg, grid, config, out, began, params.speed_m_s, extra, no_truth
+    )
+
+
+def _log_setup(what: str, gvg: GVG, params: RobotParams, uncertainty: Any) -> None:
+    logger.info(
+        "%s: GVG of %d nodes and %d edges, median edge %.1f m; u = %s, k = %.3g m, "
+        "true E_d %g, E_b %g",
+        what,
+        len(gvg),
+        len(gvg.edges),
+        gvg.median_edge_length() if gvg.edges else 0.0,
+        uncertainty,
+        params.k_r,
+        params.systematic.E_d,
+        params.systematic.E_b,
     )
 
 
@@ -466,6 +530,16 @@ def _finish(
             gvg,
         )
     wall = time.perf_counter() - began
+    logger.info(
+        "%s after %d arrivals: %d map nodes, %d open, %.1f s",
+        extra.get("status", "complete"),
+        len(traversals),
+        report.mapped_nodes,
+        report.open_nodes,
+        wall,
+    )
+    if no_truth is not None:
+        logger.info("not evaluated: %s", no_truth)
     summary = _summary(report, metrics, gvg, traversals, config, wall, extra)
     summary["ground_truth"] = no_truth is None
     if no_truth is not None:

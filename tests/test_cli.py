@@ -10,7 +10,7 @@ import pytest
 
 from hsslam.cli import main
 
-from .helpers import shared_map, two_piece_grid
+from .helpers import ROOT, shared_map, two_piece_grid
 
 
 def _run(capsys, *args):
@@ -169,3 +169,46 @@ def test_a_start_off_the_gvg_is_one_line_and_exit_1(two_map, tmp_path, capsys, s
     assert code == 1
     assert err.startswith("hsslam: error: ") and needle in err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_version_option(capsys):
+    from hsslam import __version__
+
+    code, out, err = _run(capsys, "--version")
+    assert code == 0 and out == f"hsslam {__version__}\n" and err == ""
+    proc = subprocess.run(
+        [sys.executable, "-m", "hsslam", "--version"], capture_output=True, text=True
+    )
+    assert proc.returncode == 0 and proc.stdout.strip() == f"hsslam {__version__}"
+
+
+SMALL_RUN = ("replay", ROOT / "data" / "small_run" / "run.mcap", "--map", ROOT / "data" /
+             "small_world" / "map.yaml")  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("flags", "want", "unwanted"),
+    [
+        ((), [], ["hsslam: INFO", "hsslam: DEBUG"]),
+        (("-v",), ["hsslam: INFO: replay of", "PC-method calibration from 3 round trips"],
+         ["DEBUG"]),
+        (("-vv",), ["hsslam: DEBUG: hsslam.pipeline: step 0: new at map node 1",
+                    "hsslam: DEBUG: hsslam.calibrate.pc_method: pc_method: 3 round trips"], []),
+        (("-q",), [], ["hsslam:"]),
+    ],
+)  # fmt: skip
+def test_verbosity_options_log_through_logging(tmp_path, capsys, flags, want, unwanted):
+    import logging
+
+    code, out, err = _run(capsys, *flags, *SMALL_RUN, "--out", tmp_path)
+    assert code == 0 and "8 nodes mapped of 8" in out
+    for text in want:
+        assert text in err
+    for text in unwanted:
+        assert text not in err
+    if flags == ("-q",):
+        assert err == ""
+    # The command leaves the library's logger as it found it.
+    log = logging.getLogger("hsslam")
+    assert log.level == logging.NOTSET
+    assert all(type(h) is logging.NullHandler for h in log.handlers)

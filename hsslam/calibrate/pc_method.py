@@ -72,6 +72,7 @@ splits the estimated sum.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -88,6 +89,8 @@ from hsslam.calibrate.roundtrip import (
 from hsslam.calibrate.shape import shape_residuals
 from hsslam.errors import CalibrationError
 from hsslam.robot.kinematics import SystematicError, propagate
+
+logger = logging.getLogger(__name__)
 
 #: Noise floor (metres) for the robust outlier check, so that noise-free data do not make
 #: rounding errors look like outliers.
@@ -306,6 +309,16 @@ def pc_method(
     k_se = k_mean * np.sqrt(2.0 / dof)
     w_r, w_l = 2.0 * k_ratio / (1.0 + k_ratio), 2.0 / (1.0 + k_ratio)
     chi2 = np.bincount(rows.trip, weights=e**2, minlength=len(trips)) / max(k_mean, _K_FLOOR)
+    logger.debug(
+        "pc_method: %d round trips, %d rows: E_d %.5f +- %.1g, E_b %.5f +- %.1g, k %.3g m",
+        len(trips),
+        n_rows,
+        E_d,
+        E_d_se,
+        E_b,
+        E_b_se,
+        k_mean,
+    )
     return PCResult(
         E_d=E_d,
         E_b=E_b,

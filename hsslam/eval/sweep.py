@@ -157,8 +157,8 @@ def run_sweep(
             scheduler=scheduler,
             connect_timeout_s=connect_timeout_s,
         )
-        bar = _bar(len(runs), len(runs) - len(todo), progress)
-        with TableAppender(table) as appender, closing(stream), bar:
+        bar_context = _bar(len(runs), len(runs) - len(todo), progress)
+        with TableAppender(table) as appender, closing(stream), bar_context as bar:
             for record in stream:
                 appender.append(record)
                 new.append(record)
@@ -176,16 +176,9 @@ def run_sweep(
 
 
 def _bar(total: int, initial: int, enabled: bool):
-    from tqdm import tqdm
+    from hsslam.progress import progress_bar
 
-    return tqdm(
-        total=total,
-        initial=initial,
-        disable=not enabled,
-        desc="sweep",
-        unit="run",
-        dynamic_ncols=True,
-    )
+    return progress_bar(total, enabled, "sweep", "run", initial=initial, leave=True)
 
 
 @contextmanager

@@ -37,6 +37,7 @@ Conventions
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import networkx as nx
@@ -49,6 +50,7 @@ from hsslam.gvg.prune import anchor_cycles, drop_isolated, keep_largest_componen
 from hsslam.gvg.raster import skeleton_pixels
 from hsslam.world.grid import OccupancyGrid
 
+logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class GVGParams:
@@ -161,7 +163,17 @@ def extract_gvg(
             f"(min_clearance {params.min_clearance:g} m); is there free space?"
         )
     graph = _to_networkx(g, grid, params)
-    return GVG(graph, tangent_scale=params.tangent_scale)
+    gvg = GVG(graph, tangent_scale=params.tangent_scale)
+    logger.debug(
+        "gvg of a %d x %d grid at %g m: %d nodes (%d meet), %d edges",
+        grid.shape[0],
+        grid.shape[1],
+        res,
+        len(gvg),
+        len(gvg.meet_nodes),
+        len(gvg.edges),
+    )
+    return gvg
 
 
 def _params(
