@@ -434,6 +434,72 @@ def test_malformed_json_names_file_and_field(mutate, field: str, tmp_path: Path)
     assert field in str(info.value)
 
 
+def _assert_node_link_graph_is(gvg: GVG, path: Path) -> None:
+    import networkx as nx
+
+    g = nx.node_link_graph(json.loads(path.read_text()), edges="edges")
+    assert isinstance(g, nx.MultiGraph) and not g.is_directed()
+    assert sorted(g.nodes) == sorted(gvg.node_ids)
+    for i in gvg.node_ids:
+        n, attrs = gvg.node(i), g.nodes[i]
+        assert (attrs["x"], attrs["y"]) == (n.xy[0], n.xy[1])
+        assert attrs["type"] == n.type.value and attrs["degree"] == n.degree
+    want = {(e.u, e.v, e.key): e for e in gvg.edges}
+    got = {(u, v, k): d for u, v, k, d in g.edges(keys=True, data=True)}
+    assert len(got) == len(want) == g.number_of_edges()
+    for (u, v, k), e in want.items():
+        d = got[(u, v, k)] if (u, v, k) in got else got[(v, u, k)]
+        assert np.array_equal(np.array(d["polyline"]), e.polyline) and d["length"] == e.length
+    assert g.graph["tangent_scale"] == gvg.tangent_scale
+
+
+@pytest.mark.parametrize("world", [plus_world, ring_world, t_world])
+def test_json_is_networkx_node_link_data(world, tmp_path: Path) -> None:
+    gvg = extract_gvg(world())
+    _assert_node_link_graph_is(gvg, save_gvg_json(gvg, tmp_path / "gvg.json"))
+
+
+@settings(max_examples=30, deadline=None)
+@given(gvg=_random_gvg())
+def test_node_link_property(gvg: GVG, tmp_path_factory: pytest.TempPathFactory) -> None:
+    path = save_gvg_json(gvg, tmp_path_factory.mktemp("gvg") / "gvg.json")
+    _assert_node_link_graph_is(gvg, path)
+
+
+def test_files_without_node_link_keys_and_node_link_only_edges_load(tmp_path: Path) -> None:
+    gvg = extract_gvg(t_world())
+    data = json.loads(save_gvg_json(gvg, tmp_path / "gvg.json").read_text())
+    old = {k: v for k, v in data.items() if k not in ("directed", "multigraph", "graph")}
+    old["edges"] = [
+        {k: v for k, v in e.items() if k not in ("source", "target")} for e in old["edges"]
+    ]
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    _assert_same(gvg, load_gvg_json(tmp_path / "old.json"))
+    link = dict(data)
+    link["edges"] = [{k: v for k, v in e.items() if k not in ("u", "v")} for e in data["edges"]]
+    (tmp_path / "link.json").write_text(json.dumps(link))
+    _assert_same(gvg, load_gvg_json(tmp_path / "link.json"))
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda d: d.__setitem__("directed", True), "field 'directed' must be false"),
+        (lambda d: d.__setitem__("multigraph", False), "field 'multigraph' must be true"),
+        (lambda d: d["edges"][1].__setitem__("target", 77), "field 'edges[1].target' is 77 but"),
+        (lambda d: d["edges"][0].__setitem__("source", "a"), "field 'edges[0].source' is 'a'"),
+    ],
+)
+def test_bad_node_link_fields_name_file_field_and_value(mutate, message, tmp_path: Path) -> None:
+    path = save_gvg_json(extract_gvg(plus_world()), tmp_path / "gvg.json")
+    data = json.loads(path.read_text())
+    mutate(data)
+    path.write_text(json.dumps(data))
+    with pytest.raises(GVGError) as info:
+        load_gvg_json(path)
+    assert str(info.value).startswith(f"{path}: ") and message in str(info.value)
+
+
 def test_not_json_raises(tmp_path: Path) -> None:
     path = tmp_path / "gvg.json"
     path.write_text("{nodes: ")

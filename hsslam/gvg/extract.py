@@ -52,6 +52,7 @@ from hsslam.world.grid import OccupancyGrid
 
 logger = logging.getLogger(__name__)
 
+
 @dataclass(frozen=True)
 class GVGParams:
     """Extraction parameters as used (metres and radians, after defaults were filled in)."""

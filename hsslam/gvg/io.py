@@ -15,6 +15,15 @@ tangent scale). ``degree``, ``length`` and ``edge_angles`` are derived from the 
 on load ``degree`` and ``length`` are checked against them, and ``edge_angles`` are measured
 again (the stored ones serve readers of the file that do not measure).
 
+The file is also networkx node-link data: ``directed`` (false), ``multigraph`` (true),
+``graph`` (``schema`` and ``tangent_scale`` again) and each edge's ``source`` and ``target``
+(= ``u`` and ``v``) are written for it, so ``networkx.node_link_graph(json.load(f))`` gives a
+``MultiGraph`` with the nodes' fields and the edges' ``key``, ``length``, ``polyline`` and
+``clearance`` as attributes (networkx >= 3.6; pass ``edges="edges"`` to 3.4 and 3.5 and
+``link="edges"`` before). The reader takes ``source``/``target`` for an edge without
+``u``/``v``, and refuses a file that says it is directed or not a multigraph, or an edge
+whose ``source``/``target`` differ from its ``u``/``v``.
+
 Floats are written with Python's shortest round-tripping repr, so save then load returns
 equal arrays bit for bit.
 """
@@ -58,15 +67,21 @@ def gvg_to_dict(gvg: GVG) -> dict[str, Any]:
             {
                 "u": int(e.u),
                 "v": int(e.v),
+                "source": int(e.u),
+                "target": int(e.v),
                 "key": int(e.key),
                 "length": float(e.length),
                 "polyline": e.polyline.tolist(),
                 "clearance": e.clearance.tolist(),
             }
         )
+    tangent_scale = float(getattr(gvg, "tangent_scale", _DEFAULT_TANGENT_SCALE))
     return {
         "schema": SCHEMA,
-        "tangent_scale": float(getattr(gvg, "tangent_scale", _DEFAULT_TANGENT_SCALE)),
+        "tangent_scale": tangent_scale,
+        "directed": False,
+        "multigraph": True,
+        "graph": {"schema": SCHEMA, "tangent_scale": tangent_scale},
         "nodes": nodes,
         "edges": edges,
     }
@@ -123,8 +138,8 @@ def _add_edge(
     """Add the edge of JSON object ``edge`` (at ``where`` in ``source``) to ``graph``; return
     its ``(u, v, key)`` and its stated length (metres; ``None`` if the file gives none)."""
     _mapping(edge, where, source)
-    u = _integer(_get(edge, "u", where, source), f"{where}.u", source)
-    v = _integer(_get(edge, "v", where, source), f"{where}.v", source)
+    u = _end(edge, "u", "source", where, source)
+    v = _end(edge, "v", "target", where, source)
     for name, nid in (("u", u), ("v", v)):
         if nid not in graph:
             raise GVGError(f"{source}: field '{where}.{name}' names unknown node {nid}")
@@ -149,11 +164,34 @@ def _add_edge(
     return (u, v, key), length
 
 
+def _end(edge: dict[str, Any], name: str, link: str, where: str, source: str) -> int:
+    """An edge's end node: ``u``/``v``, or the node-link ``source``/``target`` alone; both
+    present must agree."""
+    if name not in edge and link in edge:
+        return _integer(edge[link], f"{where}.{link}", source)
+    nid = _integer(_get(edge, name, where, source), f"{where}.{name}", source)
+    if link in edge and edge[link] != nid:
+        raise GVGError(
+            f"{source}: field '{where}.{link}' is {edge[link]!r} but '{where}.{name}' is {nid}"
+        )
+    return nid
+
+
+def _check_node_link_flags(data: dict[str, Any], source: str) -> None:
+    for name, want in (("directed", False), ("multigraph", True)):
+        if name in data and data[name] is not want:
+            raise GVGError(
+                f"{source}: field '{name}' must be {str(want).lower()} (a GVG is an "
+                f"undirected multigraph), got {data[name]!r}"
+            )
+
+
 def gvg_from_dict(data: Any, source: str = "gvg") -> GVG:
     """Build a :class:`GVG` from the mapping of :func:`gvg_to_dict`; ``source`` names the
     origin in error messages."""
     if not isinstance(data, dict):
         raise GVGError(f"{source}: expected a JSON object, got {type(data).__name__}")
+    _check_node_link_flags(data, source)
     tangent_scale = _number(
         data.get("tangent_scale", _DEFAULT_TANGENT_SCALE), "tangent_scale", source
     )
