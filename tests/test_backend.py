@@ -409,6 +409,73 @@ def test_g2o_malformed_line_names_file_line_field(tmp_path, line, message):
         PoseGraph.from_g2o(path)
 
 
+def _to_toro(g2o_text: str) -> str:
+    """The same graph in TORO's records: VERTEX2, and EDGE2 with its information order."""
+    lines = []
+    for line in g2o_text.splitlines():
+        tag, *f = line.split()
+        if tag == "VERTEX_SE2":
+            lines.append(" ".join(["VERTEX2", *f]))
+        else:
+            i11, i12, i13, i22, i23, i33 = f[5:]
+            lines.append(" ".join(["EDGE2", *f[:5], i11, i12, i22, i33, i13, i23]))
+    return "\n".join(lines) + "\n"
+
+
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(spec=_random_graphs())
+def test_toro_records_read_as_the_same_graph(tmp_path_factory, spec):
+    g = _random_pose_graph(*spec)
+    folder = tmp_path_factory.mktemp("toro")
+    g.write_g2o(folder / "graph.g2o")
+    (folder / "graph.toro").write_text(_to_toro((folder / "graph.g2o").read_text()))
+    want, got = read_g2o(folder / "graph.g2o"), read_g2o(folder / "graph.toro")
+    assert got.vertices == want.vertices
+    assert len(got.edges) == len(want.edges) > 0
+    for a, b in zip(got.edges, want.edges, strict=True):
+        assert (a.i, a.j, a.delta) == (b.i, b.j, b.delta)
+        np.testing.assert_array_equal(a.information, b.information)
+    loaded = PoseGraph.from_g2o(folder / "graph.toro", prior_cov=PRIOR_COV)
+    np.testing.assert_allclose(loaded.estimates(), PoseGraph.from_g2o(
+        folder / "graph.g2o", prior_cov=PRIOR_COV).estimates(), rtol=0, atol=1e-12)  # fmt: skip
+
+
+def test_edge2_information_order_is_toros(tmp_path):
+    # Distinct entries pin every position: I11 I12 I22 I33 I13 I23 on the line.
+    path = tmp_path / "intel.g2o"
+    path.write_text("VERTEX2 0 0 0 0\nVERTEX2 1 1.5 0 0.1\nEDGE2 0 1 1.5 0.0 0.1 50 2 40 30 3 4\n")
+    data = read_g2o(path)
+    assert data.vertices[1].pose == (1.5, 0.0, 0.1)
+    np.testing.assert_array_equal(
+        data.edges[0].information, [[50.0, 2.0, 3.0], [2.0, 40.0, 4.0], [3.0, 4.0, 30.0]]
+    )
+    g = PoseGraph.from_g2o(path)
+    np.testing.assert_allclose(
+        g.factors()[1].covariance, np.linalg.inv(data.edges[0].information), rtol=1e-12
+    )
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        ("EDGE2 0 1 1.0 0 0 1 0 1 x 0 0", r"g\.g2o:3: EDGE2 field I33: 'x' is not a number"),
+        ("EDGE2 0 1 1.0 0 0 1 0 1 1 0", r"g\.g2o:3: EDGE2 needs 11 fields \(i j dx dy dtheta I11 I12 I22 I33 I13 I23\)"),
+        ("EDGE2 0 7 1.0 0 0 1 0 1 1 0 0", r"g\.g2o:3: EDGE2 field j: vertex 7 is not defined"),
+        ("EDGE2 1 1 1.0 0 0 1 0 1 1 0 0", r"g\.g2o:3: EDGE2 joins vertex 1 to itself"),
+        ("EDGE2 0 1 1.0 0 0 1 0 1 1 2 0", r"g\.g2o:3: EDGE2 fields I11\.\.I33: .* not positive"),
+        ("VERTEX2 0 5 5 0", r"g\.g2o:3: VERTEX2 id 0 defined twice"),
+        ("VERTEX2 -2 5 5 0", r"g\.g2o:3: VERTEX2 field id: id -2 is negative"),
+    ],
+)  # fmt: skip
+def test_toro_malformed_line_names_file_line_field(tmp_path, line, message):
+    path = tmp_path / "g.g2o"
+    path.write_text(f"VERTEX2 0 0 0 0\nVERTEX_SE2 1 1 0 0\n{line}\n")
+    with pytest.raises(BackendError, match=message):
+        PoseGraph.from_g2o(path)
+
+
 def test_from_g2o_rejects_unconnected_vertex(tmp_path):
     path = tmp_path / "g.g2o"
     path.write_text(

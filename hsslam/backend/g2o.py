@@ -1,15 +1,23 @@
 """Reading and writing 2D pose graphs in the g2o text format.
 
-Only the SE(2) pose-graph subset is supported::
+Only the SE(2) pose-graph subset is supported, in g2o's records and in the older TORO ones
+that many public 2D datasets (Intel, Manhattan, the 10k graphs) still use::
 
     VERTEX_SE2 id x y theta
     EDGE_SE2 i j dx dy dtheta I11 I12 I13 I22 I23 I33
+    VERTEX2 id x y theta
+    EDGE2 i j dx dy dtheta I11 I12 I22 I33 I13 I23
 
 Poses are in metres and radians; a vertex is a world pose, an edge the pose of ``j`` in the
-frame of ``i`` with the upper triangle of its 3x3 information matrix (inverse covariance).
-Blank lines and lines starting with ``#`` are skipped, ``FIX id`` lines (g2o's gauge fixing)
-are accepted and ignored, any other record type is an error: silently dropping landmarks
-or 3D edges would give a different graph than the file describes.
+frame of ``i`` with the six distinct entries of its 3x3 information matrix (inverse
+covariance; index 1 is x, 2 y, 3 theta). The two edge records differ only in the order of
+those entries: g2o's is the upper triangle row by row, TORO's puts the x-y block first, then
+the heading, then the heading's cross terms (TORO's ``inf_xx inf_xy inf_yy inf_tt inf_xt
+inf_yt``, as the TORO readers of gtsam's and g2o's examples read ``EDGE2``). The writer
+writes g2o's records only. Blank lines and lines starting with ``#`` are skipped, ``FIX id``
+lines (g2o's gauge fixing) are accepted and ignored, any other record type is an error:
+silently dropping landmarks or 3D edges would give a different graph than the file
+describes.
 """
 
 from __future__ import annotations
@@ -23,7 +31,12 @@ import numpy as np
 from hsslam.errors import BackendError
 
 _VERTEX_FIELDS = ("id", "x", "y", "theta")
-_EDGE_FIELDS = ("i", "j", "dx", "dy", "dtheta", "I11", "I12", "I13", "I22", "I23", "I33")
+_VERTEX_TAGS = ("VERTEX_SE2", "VERTEX2")
+#: Edge record -> the order of its information entries on the line.
+_INFORMATION_ORDER = {
+    "EDGE_SE2": ("I11", "I12", "I13", "I22", "I23", "I33"),
+    "EDGE2": ("I11", "I12", "I22", "I33", "I13", "I23"),
+}
 
 
 @dataclass(frozen=True)
@@ -92,14 +105,22 @@ def _parse_id(token: str, name: str, path: Path, lineno: int, tag: str) -> int:
     return node
 
 
-def _information(upper: list[float], path: Path, lineno: int) -> np.ndarray:
-    i11, i12, i13, i22, i23, i33 = upper
-    info = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]])
+def _edge_fields(tag: str) -> tuple[str, ...]:
+    return ("i", "j", "dx", "dy", "dtheta", *_INFORMATION_ORDER[tag])
+
+
+def _information(values: list[float], tag: str, path: Path, lineno: int) -> np.ndarray:
+    """The 3x3 information matrix from the entries of an edge line in ``tag``'s order."""
+    entry = dict(zip(_INFORMATION_ORDER[tag], values, strict=True))
+    info = np.empty((3, 3))
+    for r in range(3):
+        for c in range(r, 3):
+            info[r, c] = info[c, r] = entry[f"I{r + 1}{c + 1}"]
     try:
         np.linalg.cholesky(info)
     except np.linalg.LinAlgError:
         raise BackendError(
-            f"{_where(path, lineno)}: EDGE_SE2 fields I11..I33: information matrix "
+            f"{_where(path, lineno)}: {tag} fields I11..I33: information matrix "
             f"{info.tolist()} is not positive definite"
         ) from None
     return info
@@ -121,41 +142,46 @@ def read_g2o(path: str | Path) -> G2oGraph:
     except (OSError, UnicodeDecodeError) as exc:
         raise BackendError(f"{path}: cannot read g2o file ({exc})") from None
     vertices: dict[int, G2oVertex] = {}
-    edges: list[tuple[int, G2oEdge]] = []
+    edges: list[tuple[int, str, G2oEdge]] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         tokens = line.split()
         if not tokens or tokens[0].startswith("#"):
             continue
         tag, rest = tokens[0], tokens[1:]
-        if tag == "VERTEX_SE2":
+        if tag in _VERTEX_TAGS:
             _parse_fields(rest, _VERTEX_FIELDS, path, lineno, tag)  # checks count and numbers
             node = _parse_id(rest[0], "id", path, lineno, tag)
             if node in vertices:
-                raise BackendError(f"{_where(path, lineno)}: VERTEX_SE2 id {node} defined twice")
+                raise BackendError(f"{_where(path, lineno)}: {tag} id {node} defined twice")
             x, y, theta = (float(t) for t in rest[1:])
             vertices[node] = G2oVertex(node, (x, y, theta))
-        elif tag == "EDGE_SE2":
-            values = _parse_fields(rest, _EDGE_FIELDS, path, lineno, tag)
-            i = _parse_id(rest[0], "i", path, lineno, tag)
-            j = _parse_id(rest[1], "j", path, lineno, tag)
-            if i == j:
-                raise BackendError(f"{_where(path, lineno)}: EDGE_SE2 joins vertex {i} to itself")
-            info = _information(values[5:], path, lineno)
-            edges.append((lineno, G2oEdge(i, j, (values[2], values[3], values[4]), info)))
+        elif tag in _INFORMATION_ORDER:
+            edges.append((lineno, tag, _parse_edge(rest, tag, path, lineno)))
         elif tag == "FIX":
             continue
         else:
             raise BackendError(
                 f"{_where(path, lineno)}: unsupported record type {tag!r} "
-                "(only VERTEX_SE2, EDGE_SE2 and FIX)"
+                "(only VERTEX_SE2, EDGE_SE2, VERTEX2, EDGE2 and FIX)"
             )
-    for lineno, edge in edges:
+    for lineno, tag, edge in edges:
         for name, node in (("i", edge.i), ("j", edge.j)):
             if node not in vertices:
                 raise BackendError(
-                    f"{_where(path, lineno)}: EDGE_SE2 field {name}: vertex {node} is not defined"
+                    f"{_where(path, lineno)}: {tag} field {name}: vertex {node} is not defined"
                 )
-    return G2oGraph(tuple(vertices.values()), tuple(edge for _, edge in edges))
+    return G2oGraph(tuple(vertices.values()), tuple(edge for _, _, edge in edges))
+
+
+def _parse_edge(tokens: list[str], tag: str, path: Path, lineno: int) -> G2oEdge:
+    """One ``EDGE_SE2`` or ``EDGE2`` line's fields after the tag."""
+    values = _parse_fields(tokens, _edge_fields(tag), path, lineno, tag)
+    i = _parse_id(tokens[0], "i", path, lineno, tag)
+    j = _parse_id(tokens[1], "j", path, lineno, tag)
+    if i == j:
+        raise BackendError(f"{_where(path, lineno)}: {tag} joins vertex {i} to itself")
+    info = _information(values[5:], tag, path, lineno)
+    return G2oEdge(i, j, (values[2], values[3], values[4]), info)
 
 
 def _num(value: float) -> str:
