@@ -49,7 +49,7 @@ from hsslam.logs import RunLogWriter, file_sha256, read_run_log
 from hsslam.odometry import OdometryModel
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
-from hsslam.robot.records import Traversal
+from hsslam.robot.records import Traversal, TraversalTruth
 from hsslam.slam import HSSLAM, SLAMError, SLAMReport
 from hsslam.world import OccupancyGrid, hse, load_map
 
@@ -519,7 +519,7 @@ def _finish(
     truths: list[int] = []
     metrics: RunMetrics | None = None
     if no_truth is None:
-        truths = [t.truth.to_node for t in traversals]
+        truths = [_truth_of(t).to_node for t in traversals]
         metrics = evaluate_run(
             list(report.arrivals),
             truths,
@@ -551,12 +551,22 @@ def _finish(
     return RunResult(summary, slam, metrics, truths, out, grid, gvg, traversals)
 
 
+_TRUTH_FIGURES = (
+    "associations",
+    "success_rate",
+    "map_correct",
+    "first_error_association",
+    "clean_fraction",
+    "travel_length_m",
+    "node_ate_m",
+    "map_node_ate_m",
+)
+
+
 def _truth_figures(metrics: RunMetrics | None, traversals: list[Traversal]) -> dict[str, Any]:
     """The summary's ground-truth figures; all ``None`` without ground truth."""
     if metrics is None:
-        keys = ("associations", "success_rate", "map_correct", "first_error_association")
-        keys += ("clean_fraction", "travel_length_m", "node_ate_m", "map_node_ate_m")
-        return dict.fromkeys(keys)
+        return dict.fromkeys(_TRUTH_FIGURES)
     a = metrics.associations
     return {
         "associations": {
@@ -634,8 +644,14 @@ def _summary(
     }
 
 
+def _truth_of(t: Traversal) -> TraversalTruth:
+    if t.truth is None:  # callers check a log's truth first (_missing_truth)
+        raise LogError(f"traversal {t.step}: no ground truth record")
+    return t.truth
+
+
 def _true_length(t: Traversal) -> float:
-    wheels = np.asarray(t.truth.wheels)
+    wheels = np.asarray(_truth_of(t).wheels)
     return float(np.abs(wheels.sum(axis=1)).sum() / 2.0)
 
 
@@ -719,11 +735,10 @@ def pose_times(traversals: list[Traversal], speed_m_s: float, truth: bool = True
 def true_node_poses(traversals: list[Traversal], start_node: int, gvg: GVG) -> np.ndarray:
     """``(len(traversals) + 1, 3)`` world poses: the position of the true GVG node the robot
     was at (the start, then each arrival) and its true heading there (radians)."""
-    headings = [t.truth.start_pose[2] for t in traversals[:1]]
-    headings += [t.truth.end_pose[2] for t in traversals]
-    nodes = [start_node, *(t.truth.to_node for t in traversals)]
-    if not traversals:
-        headings = [0.0]
+    truths = [_truth_of(t) for t in traversals]
+    headings = [float(truths[0].start_pose[2]) if truths else 0.0]
+    headings += [float(truth.end_pose[2]) for truth in truths]
+    nodes = [start_node, *(truth.to_node for truth in truths)]
     return np.array(
         [[*gvg.node(n).xy, h] for n, h in zip(nodes, headings, strict=True)], dtype=float
     )

@@ -23,8 +23,11 @@ def tum_line(timestamp: float, x: float, y: float, theta: float) -> str:
     return " ".join(repr(float(c)) for c in cols)
 
 
-def write_tum(path: str | Path, poses: np.ndarray, timestamps: Sequence[float]) -> None:
-    """Write an (N, 3) array of world poses (x, y, theta) with N timestamps to ``path``."""
+def write_tum(
+    path: str | Path, poses: np.ndarray, timestamps: Sequence[float] | np.ndarray
+) -> None:
+    """Write an (N, 3) array of world poses (x, y, theta) with N timestamps (seconds) to
+    ``path``."""
     poses = np.asarray(poses, dtype=float)
     stamps = np.asarray(timestamps, dtype=float)
     if stamps.shape != (len(poses),):
