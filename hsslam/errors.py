@@ -52,6 +52,18 @@ class CalibrationError(HSSLAMError):
     """The odometry calibration cannot run on the given data."""
 
 
+class RoundTripError(CalibrationError):
+    """One round trip of the PC-method cannot be used (bad arrays, no reversal, two different
+    edges, an outlier closure). ``index`` is its position in the list given, ``reason`` a short
+    tag (``"data"``, ``"reversal"``, ``"length"``, ``"outlier"``) so that a caller can drop it
+    and go on without parsing the message."""
+
+    def __init__(self, message: str, index: int, reason: str) -> None:
+        super().__init__(message)
+        self.index = index
+        self.reason = reason
+
+
 class AssociationError(HSSLAMError):
     """Invalid input to the data association (bad angles, degree mismatch, bad thresholds)."""
 

@@ -34,6 +34,7 @@ from hsslam.logs import RunLogWriter, file_sha256, read_run_log
 from hsslam.odometry import OdometryModel
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
+from hsslam.robot.params import check_systematic, check_uncertainty
 from hsslam.robot.records import Traversal
 from hsslam.slam import HSSLAM, SLAMError, SLAMReport
 from hsslam.world import OccupancyGrid, hse, load_map
@@ -256,6 +257,8 @@ def run(
     (each record is flushed as it is written), 2-3 times smaller, and indexed so that
     Foxglove can seek (``"none"`` or ``"lz4"`` also work)."""
     config = config or SLAMConfig()
+    check_uncertainty(uncertainty, "run: uncertainty")
+    check_systematic(systematic, "run: systematic")
     began = time.perf_counter()
     grid, piece = world_piece(world)
     gvg = piece.gvg
@@ -488,6 +491,7 @@ def _summary(
             "pruned": dict(hyp.pruned),
         },
         "calibrations": [vars(c) for c in report.calibrations],
+        "calibration": _calibration_summary(report),
         "odometry_model": {
             "E_d": report.odometry.systematic.E_d,
             "E_b": report.odometry.systematic.E_b,
@@ -497,6 +501,25 @@ def _summary(
         "config": config.model_dump(mode="json"),
         **extra,
         "versions": _versions(),
+    }
+
+
+#: Drops listed one by one in ``summary.json`` (the counts cover all of them).
+_DROPS_LISTED = 20
+
+
+def _calibration_summary(report: SLAMReport) -> dict[str, Any]:
+    """Round trips the PC-method dropped and re-calibrations that failed, counted by reason,
+    with the first few messages (see :mod:`hsslam.slam.calibration`)."""
+    drops = report.calibration_drops
+    reasons: dict[str, int] = {}
+    for d in drops:
+        reasons[d.reason] = reasons.get(d.reason, 0) + 1
+    return {
+        "dropped_round_trips": sum(d.round_trip for d in drops),
+        "failed_calibrations": sum(not d.round_trip for d in drops),
+        "reasons": reasons,
+        "drops": [vars(d) for d in drops[:_DROPS_LISTED]],
     }
 
 

@@ -86,7 +86,7 @@ from hsslam.calibrate.roundtrip import (
     split_round_trip,
 )
 from hsslam.calibrate.shape import shape_residuals
-from hsslam.errors import CalibrationError
+from hsslam.errors import CalibrationError, RoundTripError
 from hsslam.robot.kinematics import SystematicError, propagate
 
 #: Noise floor (metres) for the robust outlier check, so that noise-free data do not make
@@ -251,7 +251,9 @@ def pc_method(
     CalibrationError
         Bad arrays (empty, NaN, wrong shape), too few round trips, a backward run without a
         reversal, or forward and backward runs that are not of the same edge. The message names
-        the round trip index and the field.
+        the round trip index and the field; a fault of one round trip is a
+        :class:`~hsslam.errors.RoundTripError` whose ``index`` names it (drop it and call
+        again, as :class:`hsslam.slam.calibration.CalibrationSchedule` does).
     """
     if not (np.isfinite(wheelbase_nominal) and wheelbase_nominal > 0):
         raise CalibrationError(
@@ -333,9 +335,12 @@ def _check_outliers(e: np.ndarray, trip: np.ndarray, outlier_p: float) -> None:
     p = stats.chi2.sf(chi2, dof)
     worst = int(np.argmin(p))
     if p[worst] < outlier_p:
-        raise CalibrationError(
+        raise RoundTripError(
             f"round trip {worst}: fields 'forward' and 'backward' do not retrace the same edge: "
-            f"heading-closure chi-square {chi2[worst]:.3g} on {dof[worst]} rows (p = {p[worst]:.1e})"
+            f"heading-closure chi-square {chi2[worst]:.3g} on {dof[worst]} rows "
+            f"(p = {p[worst]:.1e})",
+            worst,
+            "outlier",
         )
 
 

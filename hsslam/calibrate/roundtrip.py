@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hsslam.errors import CalibrationError
+from hsslam.errors import RoundTripError
 
 #: Turn-in-place rows with a nominal angle (radians) up to this are treated as straight when
 #: choosing cut points. 0: every turn counts, so noise-free data close exactly.
@@ -94,18 +94,24 @@ def _as_encoders(value: object, index: int, name: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise CalibrationError(f"round trip {index}: field '{name}' is not numeric") from exc
+        raise RoundTripError(
+            f"round trip {index}: field '{name}' is not numeric", index, "data"
+        ) from exc
     if arr.ndim != 2 or arr.shape[1] != 2:
-        raise CalibrationError(
-            f"round trip {index}: field '{name}' must have shape (N, 2), got {arr.shape}"
+        raise RoundTripError(
+            f"round trip {index}: field '{name}' must have shape (N, 2), got {arr.shape}",
+            index,
+            "data",
         )
     if arr.shape[0] == 0:
-        raise CalibrationError(f"round trip {index}: field '{name}' is empty")
+        raise RoundTripError(f"round trip {index}: field '{name}' is empty", index, "data")
     bad = ~np.isfinite(arr)
     if bad.any():
         row = int(np.argwhere(bad)[0, 0])
-        raise CalibrationError(
-            f"round trip {index}: field '{name}' has a non-finite value at row {row}"
+        raise RoundTripError(
+            f"round trip {index}: field '{name}' has a non-finite value at row {row}",
+            index,
+            "data",
         )
     return arr
 
@@ -129,7 +135,7 @@ def split_round_trip(
 
     Raises
     ------
-    CalibrationError
+    RoundTripError
         Bad arrays, a backward run that does not start with a reversal of about pi, or drives
         whose lengths differ by more than 20 % (the two runs are not of the same edge).
     """
@@ -139,21 +145,29 @@ def split_round_trip(
     n_rev = _leading_turns(bwd)
     rev, bdrive = bwd[:n_rev], bwd[n_rev:]
     if len(fwd) == 0:
-        raise CalibrationError(f"round trip {index}: field 'forward' has no drive after its turn")
+        raise RoundTripError(
+            f"round trip {index}: field 'forward' has no drive after its turn", index, "data"
+        )
     if len(bdrive) == 0:
-        raise CalibrationError(f"round trip {index}: field 'backward' has no drive after its turn")
+        raise RoundTripError(
+            f"round trip {index}: field 'backward' has no drive after its turn", index, "data"
+        )
     angle = float(np.sum(rev[:, 0] - rev[:, 1])) / wheelbase_nominal
     if not (0.5 * np.pi < abs(angle) < 1.5 * np.pi):
-        raise CalibrationError(
+        raise RoundTripError(
             f"round trip {index}: field 'backward' must start with a reversal (turn in place "
-            f"of about pi), its leading turn is {angle:.3f} rad"
+            f"of about pi), its leading turn is {angle:.3f} rad",
+            index,
+            "reversal",
         )
     len_f = float(np.sum(fwd[:, 0] + fwd[:, 1])) / 2.0
     len_b = float(np.sum(bdrive[:, 0] + bdrive[:, 1])) / 2.0
     if min(len_f, len_b) <= 0 or abs(len_f - len_b) > 0.2 * max(len_f, len_b):
-        raise CalibrationError(
+        raise RoundTripError(
             f"round trip {index}: fields 'forward' and 'backward' are not the same edge: "
-            f"drive lengths {len_f:.2f} m and {len_b:.2f} m differ by more than 20 %"
+            f"drive lengths {len_f:.2f} m and {len_b:.2f} m differ by more than 20 %",
+            index,
+            "length",
         )
     return fwd, rev, bdrive
 
@@ -258,8 +272,10 @@ def as_round_trips(
         elif isinstance(trip, tuple | list) and len(trip) == 2:
             out.append(RoundTrip(forward=trip[0], backward=trip[1]))
         else:
-            raise CalibrationError(
+            raise RoundTripError(
                 f"round trip {i}: expected a RoundTrip or a (forward, backward) pair, "
-                f"got {type(trip).__name__}"
+                f"got {type(trip).__name__}",
+                i,
+                "data",
             )
     return out

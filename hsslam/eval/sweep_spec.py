@@ -32,6 +32,7 @@ import numpy as np
 
 from hsslam.config import SLAMConfig, Strategy
 from hsslam.errors import ConfigError
+from hsslam.robot.params import check_systematic, check_uncertainty
 from hsslam.world.hse import BLOCKS, LAYOUTS
 
 
@@ -179,11 +180,13 @@ class SweepSpec:
         for u in self.uncertainties:
             if not (math.isfinite(u) and u >= 0):
                 raise ConfigError(f"sweep: uncertainty must be a finite number >= 0, got {u!r}")
+            check_uncertainty(u, "sweep: uncertainty")
         for ed, eb in self.systematics:
             if not (math.isfinite(ed) and math.isfinite(eb) and ed > 0 and eb > 0):
                 raise ConfigError(
                     f"sweep: systematic error must be two positive numbers, got {(ed, eb)}"
                 )
+            check_systematic((ed, eb), "sweep: systematic")
 
     def world(self) -> dict[str, Any]:
         """The world of every run, as recorded next to the table."""

@@ -31,6 +31,54 @@ import numpy as np
 from hsslam.errors import RobotError
 from hsslam.robot.kinematics import SystematicError, wheels_along_polyline
 
+#: The odometry uncertainty ``u`` a simulated robot may have: ``0 <= u < 1``. At ``u = 1`` the
+#: 1-sigma end-point error of a median edge is as long as the edge itself: odometry no longer
+#: tells the end of an edge from its neighbours', and the first-order covariance the SLAM
+#: propagates is meaningless long before that (the paper's hardest setting is 0.2).
+UNCERTAINTY_MAX = 1.0
+
+#: The true systematic error a simulated robot may have: ``E_d`` (diameter ratio) and ``E_b``
+#: (wheelbase factor) each within ``[1 / 2, 2]``. Real robots are within a few per cent
+#: (UMBmark measures E_d within 1 % and E_b within 5 %); a factor of two either way is a wheel
+#: of twice the other's diameter, kept so that the calibration can be stress-tested. Inside
+#: the box a run never crashes: where the PC-method cannot use the robot's come-backs (their
+#: turn reads ``pi E_b (1 + E_d)**2 / (4 E_d)``, outside ``(pi / 2, 3 pi / 2)`` from about
+#: ``E_b = 1.5``) it drops them and the run goes on uncalibrated
+#: (:mod:`hsslam.slam.calibration`).
+SYSTEMATIC_BOUNDS = (0.5, 2.0)
+
+
+def check_uncertainty(u: Any, field: str = "robot params: field 'u'") -> float:
+    """``u`` as a float, or :class:`RobotError` (``FIELD: VALUE: why``) when it is not a
+    number in ``[0, UNCERTAINTY_MAX)`` (see :data:`UNCERTAINTY_MAX`)."""
+    if isinstance(u, bool) or not isinstance(u, int | float) or not math.isfinite(u):
+        raise RobotError(f"{field}: {u!r}: must be a finite number")
+    if not 0 <= u < UNCERTAINTY_MAX:
+        raise RobotError(
+            f"{field}: {u!r}: must be in [0, {UNCERTAINTY_MAX:g}) (at 1 the 1-sigma end "
+            f"error of a median edge is as long as the edge)"
+        )
+    return float(u)
+
+
+def check_systematic(
+    values: Any, field: str = "robot params: field 'systematic'"
+) -> tuple[float, float]:
+    """``(E_d, E_b)`` as floats, or :class:`RobotError` naming ``field`` when they are not two
+    numbers within :data:`SYSTEMATIC_BOUNDS`."""
+    low, high = SYSTEMATIC_BOUNDS
+    pair = tuple(values) if isinstance(values, tuple | list) else ()
+    ok = len(pair) == 2 and all(
+        not isinstance(v, bool) and isinstance(v, int | float) and low <= v <= high for v in pair
+    )
+    if not ok:
+        shown = repr(values)[:60]
+        raise RobotError(
+            f"{field}: {shown}: must be E_d,E_b each in [{low:g}, {high:g}] (a factor 2 "
+            f"either way is far beyond any real wheel or wheelbase error)"
+        )
+    return float(pair[0]), float(pair[1])
+
 
 def _positive(name: str, value: Any) -> None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
@@ -179,6 +227,7 @@ class RobotParams:
             raise RobotError(f"robot params: field 'u' must be a finite number, got {u!r}")
         if u < 0:
             raise RobotError(f"robot params: field 'u' must not be negative, got {u!r}")
+        check_uncertainty(u)
         if "k_r" in kw or "k_l" in kw:
             raise RobotError("robot params: from_uncertainty sets 'k_r'/'k_l'; do not pass them")
         if not isinstance(systematic, SystematicError):

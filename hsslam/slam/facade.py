@@ -90,7 +90,7 @@ class HSSLAM:
         first = MapHypothesis.empty(graph_config, make_strategy(config.exploration.strategy.value))
         stepper = HypothesisStepper(config, frontend, self.association, self.backend)
         self.hypotheses = HypothesisTracker(config, stepper, first)
-        self.calibration = CalibrationSchedule(config)
+        self.calibration = CalibrationSchedule(config, odometry.wheelbase)
         self.separation = Separation(
             config.exploration.separating_moves and config.association.multi_hypothesis
         )
@@ -134,9 +134,11 @@ class HSSLAM:
         self._departure = traversal.arrival
         self.travel_m += traversal.length
         if self.calibration.observe(traversal):
-            self.odometry = self.calibration.recalibrate(self.odometry, traversal.step)
-            for h in self.hypotheses.alive:
-                self.backend.reintegrate(h, self.odometry)
+            model = self.calibration.recalibrate(self.odometry, traversal.step)
+            if model is not None:
+                self.odometry = model
+                for h in self.hypotheses.alive:
+                    self.backend.reintegrate(h, self.odometry)
         arrival = self.best.arrivals[-1]
         decision = self.best.last_decision if arrival.through_unexplored else None
         for observer in self.observers:
@@ -164,6 +166,7 @@ class HSSLAM:
                 h.counts.new_place_rejections,
             ),
             calibrations=tuple(self.calibration.calibrations),
+            calibration_drops=tuple(self.calibration.drops),
             odometry=self.odometry,
             hypotheses=self.hypotheses.stats(),
         )

@@ -50,4 +50,24 @@ class Calibration:
     k_l: float
 
 
-__all__ = ["Calibration", "FactorEntry", "SLAMError", "Visit"]
+@dataclass(frozen=True)
+class CalibrationDrop:
+    """A round trip the PC-method could not use, or a re-calibration that failed: at which
+    traversal ``step``, why in short (``reason``: ``"data"``, ``"reversal"``, ``"length"``
+    or ``"outlier"`` for a dropped round trip; ``"fit"`` or ``"estimate"`` for a failed
+    re-calibration) and the error's message."""
+
+    step: int
+    reason: str
+    message: str
+
+    #: Reasons that drop a round trip (the others fail one re-calibration).
+    ROUND_TRIP_REASONS = ("data", "reversal", "length", "outlier")
+
+    @property
+    def round_trip(self) -> bool:
+        """Whether a round trip was dropped (rather than a re-calibration failing)."""
+        return self.reason in self.ROUND_TRIP_REASONS
+
+
+__all__ = ["Calibration", "CalibrationDrop", "FactorEntry", "SLAMError", "Visit"]

@@ -8,7 +8,7 @@ import numpy as np
 
 from hsslam.odometry import OdometryModel
 from hsslam.records import Arrival
-from hsslam.slam.records import Calibration
+from hsslam.slam.records import Calibration, CalibrationDrop
 from hsslam.slam.tracker import HypothesisStats
 
 
@@ -43,6 +43,7 @@ class SLAMReport:
     rejected_closures: int
     new_place: NewPlaceStats
     calibrations: tuple[Calibration, ...]
+    calibration_drops: tuple[CalibrationDrop, ...]
     odometry: OdometryModel
     hypotheses: HypothesisStats
 
