@@ -61,12 +61,15 @@ def world_hse(
     layout: Layout = "grid",
 ) -> None:
     """Generate a hyper-symmetric world and write OUT/map.yaml + OUT/map.pgm."""
+    from hsslam.outdir import staged
     from hsslam.world import hse, save_map
 
     _check_kinds(blocks, layout)
     kwargs = {} if resolution is None else {"resolution": resolution}
-    grid = hse(size_m=size_m, nodes=nodes, seed=seed, blocks=blocks, layout=layout, **kwargs)
-    path = save_map(grid, out / "map.yaml")
+    with staged(out, "world") as stage:
+        grid = hse(size_m=size_m, nodes=nodes, seed=seed, blocks=blocks, layout=layout, **kwargs)
+        save_map(grid, stage / "map.yaml")
+    path = out / "map.yaml"
     rows, cols = grid.shape
     typer.echo(f"wrote {path} ({cols} x {rows} cells at {grid.resolution:g} m)")
 
@@ -78,14 +81,15 @@ def gvg_command(
 ) -> None:
     """Extract the GVG of a map: OUT/gvg.json and OUT/gvg.png, and print node counts by degree."""
     from hsslam.gvg import extract_gvg, save_gvg_json
+    from hsslam.outdir import staged
     from hsslam.plot import plot_gvg
     from hsslam.world import load_map
 
-    grid = load_map(map_yaml)
-    gvg = extract_gvg(grid)
-    out.mkdir(parents=True, exist_ok=True)
-    save_gvg_json(gvg, out / "gvg.json")
-    plot_gvg(grid, gvg, out / "gvg.png", title=str(map_yaml.name))
+    with staged(out, "gvg") as stage:
+        grid = load_map(map_yaml)
+        gvg = extract_gvg(grid)
+        save_gvg_json(gvg, stage / "gvg.json")
+        plot_gvg(grid, gvg, stage / "gvg.png", title=str(map_yaml.name))
     counts = ", ".join(f"degree {d}: {n}" for d, n in gvg.degree_counts().items())
     typer.echo(
         f"{len(gvg)} nodes ({len(gvg.meet_nodes)} meet, {len(gvg.boundary_nodes)} boundary), "
@@ -321,8 +325,10 @@ def sweep_command(
         parse_systematics,
     )
     from hsslam.eval.sweep_stats import aggregate, format_groups, write_groups
+    from hsslam.outdir import check_out
 
     _check_kinds(blocks, layout)
+    check_out(out, "sweep")
     if executor is None:
         executor = "dask" if scheduler else ("processes" if workers > 1 else "serial")
     if executor not in ("serial", "processes", "dask"):

@@ -80,6 +80,12 @@ class SLAMError(HSSLAMError):
     """The record stream cannot be interpreted (e.g. a traversal before the start)."""
 
 
+class OutputError(HSSLAMError):
+    """An output directory (``--out``) cannot be used: a file, a symbolic link, not
+    writable, holding files that are not an earlier result of the command (see
+    :mod:`hsslam.outdir`)."""
+
+
 class SweepError(HSSLAMError):
     """A sweep cannot run: a table of another sweep, an executor that is missing or
     unreachable."""

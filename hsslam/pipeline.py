@@ -5,7 +5,8 @@ simulator, drive the SLAM live while logging every record, evaluate against grou
 write the outputs. :func:`replay` feeds the SLAM from a run log instead of the simulator.
 
 Outputs in ``out``: ``summary.json``, ``associations.csv``, ``config.yaml``, ``run.mcap``
-(live runs), ``graph.g2o``, ``trajectory.tum`` and ``map.png``.
+(live runs), ``graph.g2o``, ``trajectory.tum`` and ``map.png``; ``out`` is checked before the
+work starts and replaced as a whole when the new result is complete (:mod:`hsslam.outdir`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from hsslam.gvg.graph import GVG
 from hsslam.gvg.pieces import Piece, select_piece
 from hsslam.logs import RunLogWriter, file_sha256, read_run_log
 from hsslam.odometry import OdometryModel
+from hsslam.outdir import staged
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
 from hsslam.robot.params import check_systematic, check_uncertainty
@@ -255,10 +257,34 @@ def run(
     With ``out=None`` nothing is written (no log, no files): what a sweep wants. The run log
     is zstd-compressed one chunk per record by default: as crash-safe as an unchunked log
     (each record is flushed as it is written), 2-3 times smaller, and indexed so that
-    Foxglove can seek (``"none"`` or ``"lz4"`` also work)."""
+    Foxglove can seek (``"none"`` or ``"lz4"`` also work).
+
+    ``out`` is checked before the work starts and written atomically (see
+    :mod:`hsslam.outdir`): a run that fails leaves an earlier result there untouched and its
+    partial log in ``OUT.failed``."""
     config = config or SLAMConfig()
     check_uncertainty(uncertainty, "run: uncertainty")
     check_systematic(systematic, "run: systematic")
+    settings = (uncertainty, seed, systematic, config, progress, log_compression)
+    if out is None:
+        return _run_live(world, *settings, None)
+    with staged(out, "run") as stage:
+        result = _run_live(world, *settings, stage)
+    result.out = out
+    return result
+
+
+def _run_live(
+    world: WorldSpec,
+    uncertainty: float,
+    seed: int,
+    systematic: tuple[float, float],
+    config: SLAMConfig,
+    progress: bool,
+    log_compression: str,
+    out: Path | None,
+) -> RunResult:
+    """:func:`run`'s steps, writing into ``out`` (the staging directory) when given."""
     began = time.perf_counter()
     grid, piece = world_piece(world)
     gvg = piece.gvg
@@ -347,7 +373,24 @@ def replay(
     progress: bool = True,
 ) -> RunResult:
     """Feed the SLAM from a run log (the robot's recorded moves), with the log's config or
-    ``config``; a log cut short replays up to its last complete record and says so."""
+    ``config``; a log cut short replays up to its last complete record and says so.
+
+    ``out`` is checked before the work starts (it may not be the log's own directory) and
+    written atomically (see :mod:`hsslam.outdir`)."""
+    with staged(out, "run", not_in=Path(log_path).parent) as stage:
+        result = _replay(log_path, config, stage, map_path, progress)
+    result.out = out
+    return result
+
+
+def _replay(
+    log_path: Path,
+    config: SLAMConfig | None,
+    out: Path,
+    map_path: Path | None,
+    progress: bool,
+) -> RunResult:
+    """:func:`replay`'s steps, writing into ``out`` (the staging directory)."""
     began = time.perf_counter()
     log = read_run_log(log_path)
     if log.header is None or log.start is None:
