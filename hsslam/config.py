@@ -11,6 +11,11 @@ the run log in ``data/`` holds them) still load: :func:`migrate_flat` moves each
 into its section, so ``SLAMConfig(gamma_o=1e-4)`` and ``with_overrides(strategy="dfs")`` work
 too. Errors name the sectioned field (``association.gamma_o``).
 
+Bounds: every number must be finite (no NaN, no infinity), and each field states its range
+where it is declared, with why; a value outside it is refused as ``FILE: field 'NAME': VALUE:
+why``. The ranges are wide (the defaults sit well inside them) and exclude only values that
+mean nothing physically or would run for ever.
+
 Derived defaults are filled in by :meth:`SLAMConfig.resolved_angle_tolerance` (from the
 sensor's angular noise) and :meth:`SLAMConfig.resolved_closure_chi2` (from ``gamma_o``), and
 the configuration actually used is written next to every result (``config.yaml``).
@@ -18,12 +23,13 @@ the configuration actually used is written next to every result (``config.yaml``
 
 from __future__ import annotations
 
+import reprlib
 from enum import StrEnum
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from hsslam.errors import ConfigError
 
@@ -42,13 +48,23 @@ class Strategy(StrEnum):
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, use_enum_values=False)
+    # No float setting is meaningful as NaN or infinity (an infinite chi-square or ratio turns
+    # its test off, and summary.json would write null for it): pydantic refuses both.
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, use_enum_values=False, allow_inf_nan=False
+    )
 
 
-def _finite(value: float | None) -> float | None:
-    if value is not None and value != value:  # NaN
-        raise ValueError("must be a finite number")
-    return value
+_SHORT = reprlib.Repr()  # keyword arguments only from Python 3.12
+_SHORT.maxlevel, _SHORT.maxdict, _SHORT.maxlist, _SHORT.maxtuple = 2, 3, 3, 3
+_SHORT.maxstring = _SHORT.maxother = 30
+
+
+def _abridged(value: Any, limit: int = 40) -> str:
+    """A short ``repr`` of ``value`` (nested and long values elided, at most ``limit``
+    characters), so that an error stays one short line whatever the file held."""
+    text = _SHORT.repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class ExplorationConfig(_Section):
@@ -150,25 +166,36 @@ class AssociationConfig(_Section):
         Likelihood ratio at which the single rule takes the likeliest of several.
     """
 
+    # Probabilities: p-value thresholds in (0, 1) ([0, 1) for the scan: 0 passes every scan).
     gamma_o: float = Field(1e-6, gt=0.0, lt=1.0)
     gamma_s: float = Field(0.001, ge=0.0, lt=1.0)
-    angle_tolerance: float | None = Field(None, gt=0.0, lt=3.2)
-    angle_sigmas: float = Field(4.0, gt=0.0)
+    # Radians in [1e-4, 3.2): below 0.1 mrad no sensor resolves an edge direction (the derived
+    # tolerance is at least 1 mrad); pi and more passes every angle.
+    angle_tolerance: float | None = Field(None, ge=1e-4, lt=3.2)
+    # (0, 20]: at 20 sigma the deterministic test passes any angle a sensor measures.
+    angle_sigmas: float = Field(4.0, gt=0.0, le=20.0)
     scan_test: bool = True
-    scan_cells: float = Field(0.25, ge=0.0)
+    # Map cells in [0, 10]: more blurs the scan test past any wall's position.
+    scan_cells: float = Field(0.25, ge=0.0, le=10.0)
     new_place_test: bool = True
-    new_place_min_tests: int = Field(10, ge=1)
+    # [1, 10 000]: a run of the default world makes a few hundred such tests.
+    new_place_min_tests: int = Field(10, ge=1, le=10_000)
     new_place_prior: Literal["edges", "uniform"] = "edges"
-    far_scan_tests: int = Field(3, ge=0)
+    # Per arrival in [0, 100]: each is a scan alignment; 1e8 would take a day per arrival.
+    far_scan_tests: int = Field(3, ge=0, le=100)
     multi_hypothesis: bool = True
-    innovation_dof: float | None = Field(None, gt=2.0)
-    hypothesis_ratio: float = Field(1e6, gt=1.0)
-    max_hypotheses: int = Field(8, ge=1)
+    # Degrees of freedom in (2, 1000]: the variance is infinite at 2, and past a few hundred
+    # the t is the Gaussian (None).
+    innovation_dof: float | None = Field(None, gt=2.0, le=1000.0)
+    # Likelihood ratios: > 1 and finite (log 1e300 = 691 nats; infinity keeps everything).
+    hypothesis_ratio: float = Field(1e6, gt=1.0, le=1e300)
+    # [1, 1000]: each hypothesis holds a pose graph of its own.
+    max_hypotheses: int = Field(8, ge=1, le=1000)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     defer_ambiguous: bool = True
-    defer_ratio: float = Field(100.0, gt=1.0)
-
-    _check = field_validator("gamma_o", "gamma_s", "angle_tolerance", "angle_sigmas")(_finite)
+    # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
+    # false says plainly.
+    defer_ratio: float = Field(100.0, gt=1.0, le=1e300)
 
 
 class BackendConfig(_Section):
@@ -200,14 +227,17 @@ class BackendConfig(_Section):
         unchanged at u = 0.02 and 0.2).
     """
 
-    closure_chi2: float | None = Field(None, gt=0.0)
-    closure_iterations: int = Field(2, ge=0)
-    relinearize_threshold: float = Field(0.01, ge=0.0)
-    relinearize_skip: int = Field(1, ge=1)
-    floor_cells: float = Field(0.25, ge=0.0)
-    floor_heading: float = Field(0.005, ge=0.0)
-
-    _check = field_validator("closure_chi2")(_finite)
+    # A chi-square increase, > 0 and finite (infinity never undoes a closure).
+    closure_chi2: float | None = Field(None, gt=0.0, le=1e300)
+    # [0, 100]: iSAM2 converges in a few updates; 1e6 would take hours per closure.
+    closure_iterations: int = Field(2, ge=0, le=100)
+    # [0, 10] (radians, metres): above about 1 nothing is ever relinearised.
+    relinearize_threshold: float = Field(0.01, ge=0.0, le=10.0)
+    # [1, 1000] updates between relinearisations.
+    relinearize_skip: int = Field(1, ge=1, le=1000)
+    # [0, 100] map cells, [0, pi] radians: more than pi of heading floor says nothing.
+    floor_cells: float = Field(0.25, ge=0.0, le=100.0)
+    floor_heading: float = Field(0.005, ge=0.0, le=3.15)
 
 
 class CalibrationConfig(_Section):
@@ -225,8 +255,10 @@ class CalibrationConfig(_Section):
     """
 
     enabled: bool = True
-    min_round_trips: int = Field(3, ge=1)
-    noise_round_trips: int = Field(30, ge=2)
+    # [1, 10 000] and [2, 10 000]: a run drives at most a few thousand round trips; to turn
+    # the calibration off say enabled: false.
+    min_round_trips: int = Field(3, ge=1, le=10_000)
+    noise_round_trips: int = Field(30, ge=2, le=10_000)
 
 
 class NaiveConfig(_Section):
@@ -261,8 +293,10 @@ class LimitsConfig(_Section):
         world, DFS at u = 0.3: 1.1 s per arrival at 390 mapped nodes without it).
     """
 
-    traversals_per_edge: int = Field(12, ge=1)
-    map_growth: float = Field(1.5, gt=1.0)
+    # [1, 1000] traversals per edge and (1, 100] times the world: beyond, a broken run
+    # wanders for days.
+    traversals_per_edge: int = Field(12, ge=1, le=1000)
+    map_growth: float = Field(1.5, gt=1.0, le=100.0)
 
 
 #: Where each setting of the flat (pre-section) layout lives now: flat name -> (section, field).
@@ -337,9 +371,9 @@ class SLAMConfig(BaseModel):
         except ValidationError as exc:
             err = exc.errors()[0]
             field = ".".join(str(p) for p in err["loc"]) or "?"
-            value = err.get("input")
+            value = _abridged(err.get("input"))
             raise ConfigError(
-                f"{source}: field '{field}': {err['msg'].lower()} (got {value!r})"
+                f"{str(source)[:120]}: field '{field[:60]}': {value}: {err['msg'].lower()[:80]}"
             ) from None
 
     def with_overrides(self, **overrides: Any) -> SLAMConfig:

@@ -34,10 +34,10 @@ def test_round_trip_any_valid_values(tmp_path_factory, gamma_o, gamma_s, strateg
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("gamma_o: 2\n", "field 'association.gamma_o'.*got 2"),
+        ("gamma_o: 2\n", "field 'association.gamma_o': 2: input should be less than 1"),
         ("gamma_o: .nan\n", "field 'association.gamma_o'"),
-        ("association:\n  gamma_o: 2\n", "field 'association.gamma_o'.*got 2"),
-        ("strategy: bfs\n", "field 'exploration.strategy'.*'bfs'"),
+        ("association:\n  gamma_o: 2\n", "field 'association.gamma_o': 2: "),
+        ("strategy: bfs\n", "field 'exploration.strategy': 'bfs': input should be 'rnna'"),
         ("no_such_option: 1\n", "field 'no_such_option'"),
         ("association:\n  no_such_option: 1\n", "field 'association.no_such_option'"),
         ("calibration_min_round_trips: 0\n", "field 'calibration.min_round_trips'"),
@@ -52,6 +52,61 @@ def test_bad_config_file(tmp_path, text, match):
     with pytest.raises(ConfigError, match=match) as info:
         SLAMConfig.from_yaml(path)
     assert str(path) in str(info.value)
+
+
+#: Physically meaningless values (issue 13), each refused as FILE: field: value: why.
+MEANINGLESS = [
+    ("backend:\n  closure_chi2: .inf\n", "backend.closure_chi2", "inf", "finite number"),
+    ("defer_ratio: .inf\n", "association.defer_ratio", "inf", "finite number"),
+    ("hypothesis_ratio: .inf\n", "association.hypothesis_ratio", "inf", "finite number"),
+    ("closure_iterations: 1.0e+6\n", "backend.closure_iterations", "1000000.0",
+     "less than or equal to 100"),
+    ("far_scan_tests: 1.0e+8\n", "association.far_scan_tests", "100000000.0",
+     "less than or equal to 100"),
+    ("angle_tolerance: 1.0e-300\n", "association.angle_tolerance", "1e-300",
+     "greater than or equal to 0.0001"),
+    ("gamma_s: .nan\n", "association.gamma_s", "nan", "finite number"),
+    ("angle_sigmas: .nan\n", "association.angle_sigmas", "nan", "finite number"),
+    ("scan_cells: .inf\n", "association.scan_cells", "inf", "finite number"),
+    ("innovation_dof: .nan\n", "association.innovation_dof", "nan", "finite number"),
+    ("scan_near_miss: .nan\n", "association.scan_near_miss", "nan", "finite number"),
+    ("max_hypotheses: 1000000\n", "association.max_hypotheses", "1000000", "less than or equal"),
+    ("relinearize_threshold: .nan\n", "backend.relinearize_threshold", "nan", "finite"),
+    ("floor_cells: .inf\n", "backend.floor_cells", "inf", "finite number"),
+    ("floor_heading: 100.0\n", "backend.floor_heading", "100.0", "less than or equal to 3.15"),
+    ("calibration:\n  min_round_trips: 100000000\n", "calibration.min_round_trips",
+     "100000000", "less than or equal to 10000"),
+    ("limits:\n  map_growth: .nan\n", "limits.map_growth", "nan", "finite number"),
+    ("limits:\n  traversals_per_edge: 1.0e+9\n", "limits.traversals_per_edge", "1000000000.0",
+     "less than or equal to 1000"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("text", "field", "value", "why"), MEANINGLESS)
+def test_physically_meaningless_values_are_refused(tmp_path, text, field, value, why):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        SLAMConfig.from_yaml(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: field '{field}': {value}: input should be")
+    assert why in message and "\n" not in message and len(message) <= 300
+
+
+def test_a_huge_value_is_abridged_in_the_error(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("strategy: " + "x" * 100_000 + "\ngamma_o: [" + "[1, 2, 3], " * 1000 + "]\n")
+    with pytest.raises(ConfigError) as info:
+        SLAMConfig.from_yaml(path)
+    message = str(info.value)
+    assert len(message) <= 300 and "..." in message
+
+
+def test_the_defaults_sit_inside_the_bounds():
+    cfg = SLAMConfig()
+    assert SLAMConfig.from_dict(cfg.model_dump(mode="json")) == cfg
+    assert (cfg.backend.closure_iterations, cfg.association.far_scan_tests) == (2, 3)
+    assert cfg.association.defer_ratio == 100.0 and cfg.backend.closure_chi2 is None
 
 
 def test_missing_file(tmp_path):
