@@ -103,6 +103,8 @@ def check_out(path: Path, kind: str, *, not_in: Path | None = None) -> None:
         ``PATH: --out: why``.
     """
     path = Path(path)
+    if path.name in ("", ".", ".."):  # ".", "/", "a/..": no name to put a sibling beside
+        raise _fail(path, "give the directory by its name (it is replaced as a whole)")
     if not_in is not None and path.exists() and path.resolve() == Path(not_in).resolve():
         raise _fail(path, "is the directory of the run log being replayed; choose another")
     if path.is_symlink():
@@ -148,7 +150,11 @@ def staged(path: Path, kind: str, *, not_in: Path | None = None) -> Iterator[Pat
     except BaseException:
         _keep_failed(tmp, path, kind)
         raise
-    _commit(tmp, path, kind)
+    try:
+        _commit(tmp, path, kind)
+    except OSError as exc:
+        _keep_failed(tmp, path, kind)
+        raise _fail(path, f"cannot be replaced ({exc.strerror})") from None
 
 
 def _commit(tmp: Path, path: Path, kind: str) -> None:

@@ -154,6 +154,17 @@ def test_a_bad_out_is_refused_before_the_work(tmp_path, capsys, no_work, command
     assert _snapshot(tmp_path) == before
 
 
+@pytest.mark.parametrize("out", [".", "/", "a/.."])
+def test_an_out_without_a_name_is_refused(tmp_path, capsys, no_work, monkeypatch, out):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = _cli(capsys, "gvg", MAP, "--out", out)
+    assert code == 1
+    assert (
+        err == f"hsslam: error: {out}: --out: give the directory by its name (it is "
+        "replaced as a whole)\n"
+    )
+
+
 def test_a_run_result_is_no_sweep_or_gvg_result(tmp_path):
     (tmp_path / "r").mkdir()
     (tmp_path / "r" / "summary.json").write_text("{}")
