@@ -284,5 +284,8 @@ def test_a_killed_run_leaves_a_log_that_replays(tmp_path):
     )
     assert replayed.returncode == 0, replayed.stderr
     summary = json.loads((tmp_path / "p" / "summary.json").read_text())
-    assert summary["arrivals"] > 25
+    from hsslam.logs import read_run_log
+
+    complete = read_run_log(log).traversals  # every record before the cut
+    assert len(complete) > 10 and summary["arrivals"] == len(complete)
     assert summary["truncated_log"] is True or summary["status"] == "complete"
