@@ -5,7 +5,9 @@ simulator, drive the SLAM live while logging every record, evaluate against grou
 write the outputs. :func:`replay` feeds the SLAM from a run log instead of the simulator.
 
 Outputs in ``out``: ``summary.json``, ``associations.csv``, ``config.yaml``, ``run.mcap``
-(live runs), ``graph.g2o``, ``trajectory.tum``, ``trajectory_gt.tum`` and ``map.png``.
+(live runs), ``graph.g2o``, ``trajectory.tum``, ``trajectory_gt.tum`` and ``map.png``;
+``out`` is checked before the work starts and replaced as a whole when the new result is
+complete (:mod:`hsslam.outdir`).
 
 The two TUM files hold one row per pose of the robot at a node, the start first and then
 every arrival in order, at the same time stamps: simulated seconds, the distance the robot
@@ -47,8 +49,10 @@ from hsslam.gvg.graph import GVG
 from hsslam.gvg.pieces import Piece, select_piece
 from hsslam.logs import RunLogWriter, file_sha256, read_run_log
 from hsslam.odometry import OdometryModel
+from hsslam.outdir import staged
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
+from hsslam.robot.params import check_systematic, check_uncertainty
 from hsslam.robot.records import Traversal, TraversalTruth
 from hsslam.slam import HSSLAM, SLAMError, SLAMReport
 from hsslam.world import OccupancyGrid, hse, load_map
@@ -311,8 +315,34 @@ def run(
     With ``out=None`` nothing is written (no log, no files): what a sweep wants. The run log
     is zstd-compressed one chunk per record by default: as crash-safe as an unchunked log
     (each record is flushed as it is written), 2-3 times smaller, and indexed so that
-    Foxglove can seek (``"none"`` or ``"lz4"`` also work)."""
+    Foxglove can seek (``"none"`` or ``"lz4"`` also work).
+
+    ``out`` is checked before the work starts and written atomically (see
+    :mod:`hsslam.outdir`): a run that fails leaves an earlier result there untouched and its
+    partial log in ``OUT.failed``."""
     config = config or SLAMConfig()
+    check_uncertainty(uncertainty, "run: uncertainty")
+    check_systematic(systematic, "run: systematic")
+    settings = (uncertainty, seed, systematic, config, progress, log_compression)
+    if out is None:
+        return _run_live(world, *settings, None)
+    with staged(out, "run") as stage:
+        result = _run_live(world, *settings, stage)
+    result.out = out
+    return result
+
+
+def _run_live(
+    world: WorldSpec,
+    uncertainty: float,
+    seed: int,
+    systematic: tuple[float, float],
+    config: SLAMConfig,
+    progress: bool,
+    log_compression: str,
+    out: Path | None,
+) -> RunResult:
+    """:func:`run`'s steps, writing into ``out`` (the staging directory) when given."""
     began = time.perf_counter()
     grid, piece = world_piece(world)
     gvg = piece.gvg
@@ -407,7 +437,24 @@ def replay(
     progress: bool = True,
 ) -> RunResult:
     """Feed the SLAM from a run log (the robot's recorded moves), with the log's config or
-    ``config``; a log cut short replays up to its last complete record and says so."""
+    ``config``; a log cut short replays up to its last complete record and says so.
+
+    ``out`` is checked before the work starts (it may not be the log's own directory) and
+    written atomically (see :mod:`hsslam.outdir`)."""
+    with staged(out, "run", not_in=Path(log_path).parent) as stage:
+        result = _replay(log_path, config, stage, map_path, progress)
+    result.out = out
+    return result
+
+
+def _replay(
+    log_path: Path,
+    config: SLAMConfig | None,
+    out: Path,
+    map_path: Path | None,
+    progress: bool,
+) -> RunResult:
+    """:func:`replay`'s steps, writing into ``out`` (the staging directory)."""
     began = time.perf_counter()
     log = read_run_log(log_path)
     if log.header is None or log.start is None:
@@ -632,6 +679,7 @@ def _summary(
             "pruned": dict(hyp.pruned),
         },
         "calibrations": [vars(c) for c in report.calibrations],
+        "calibration": _calibration_summary(report),
         "odometry_model": {
             "E_d": report.odometry.systematic.E_d,
             "E_b": report.odometry.systematic.E_b,
@@ -648,6 +696,25 @@ def _truth_of(t: Traversal) -> TraversalTruth:
     if t.truth is None:  # callers check a log's truth first (_missing_truth)
         raise LogError(f"traversal {t.step}: no ground truth record")
     return t.truth
+
+
+#: Drops listed one by one in ``summary.json`` (the counts cover all of them).
+_DROPS_LISTED = 20
+
+
+def _calibration_summary(report: SLAMReport) -> dict[str, Any]:
+    """Round trips the PC-method dropped and re-calibrations that failed, counted by reason,
+    with the first few messages (see :mod:`hsslam.slam.calibration`)."""
+    drops = report.calibration_drops
+    reasons: dict[str, int] = {}
+    for d in drops:
+        reasons[d.reason] = reasons.get(d.reason, 0) + 1
+    return {
+        "dropped_round_trips": sum(d.round_trip for d in drops),
+        "failed_calibrations": sum(not d.round_trip for d in drops),
+        "reasons": reasons,
+        "drops": [vars(d) for d in drops[:_DROPS_LISTED]],
+    }
 
 
 def _true_length(t: Traversal) -> float:
