@@ -152,7 +152,11 @@ class AssociationConfig(_Section):
         (identical blocks u = 0.1 and 0.2: 4 of 5 failed seeds map right at 1e6; a bound of
         16 at 1e4 mapped 2 of 4).
     max_hypotheses
-        The most hypotheses alive at once; the least likely beyond it are dropped.
+        The most hypotheses alive at once; the least likely beyond it are dropped. 16: on the
+        identical-block world the 5 seeds (of 40, u = 0.02-0.2) that failed with 8 all failed
+        the same way, the true hypothesis crowded out by 8 wrong ones within 9 nats after one
+        unlikely arrival (a true revisit at d2 = 22.8, a closure of a long loop 7 nats below a
+        new place); with 16 all 5 map right, at 1.4-2x the CPU of 8 there.
     scan_near_miss
         Multi-hypothesis: where places look alike (a look-alike rate above 0), a match that
         passed the odometry and failed the scan test with ``p_scan`` above this fraction of
@@ -190,7 +194,7 @@ class AssociationConfig(_Section):
     # Likelihood ratios: > 1 and finite (log 1e300 = 691 nats; infinity keeps everything).
     hypothesis_ratio: float = Field(1e6, gt=1.0, le=1e300)
     # [1, 1000]: each hypothesis holds a pose graph of its own.
-    max_hypotheses: int = Field(8, ge=1, le=1000)
+    max_hypotheses: int = Field(16, ge=1, le=1000)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
