@@ -249,6 +249,44 @@ def test_the_edge_prior_scores_the_new_place():
     assert log_new == pytest.approx(want) and scores[None] == pytest.approx(want)
 
 
+def test_a_known_move_earns_the_scan_term_a_match_earns():
+    """An arrival that a hypothesis says is mapped node 1 (a known move) repeats node 1's scan
+    as a match would: ``-log f`` when the scan passes, ``log(p / gamma_s)`` less (down to the
+    near-miss floor) when it fails, nothing where scans are unique."""
+    from hsslam.associate import NodeSignature
+
+    parts, h, _, _ = _scored(30, scanned=False)
+    f = parts.association.new_place.look_alike
+    arrival = obs(ANGLES_B, 0)
+    assert parts.association.known_scan(arrival, h.signatures[1], 0.0) == pytest.approx(
+        -math.log(f), rel=1e-12
+    )
+    other = Scan(np.full(16, 8.0), -math.pi, 2 * math.pi / 16, 10.0)
+    unlike = NodeSignature(np.array(ANGLES_B), "meet", other)
+    cfg = parts.config.association
+    floor = math.log(cfg.scan_near_miss)
+    assert parts.association.known_scan(arrival, unlike, 0.0) == pytest.approx(
+        -math.log(f) + floor, rel=1e-12
+    )
+    unique, h2, _, _ = _scored(0, scanned=False)
+    assert unique.association.known_scan(arrival, h2.signatures[1], 0.0) == 0.0
+
+
+def test_a_known_move_among_several_hypotheses_scores_odometry_and_scan():
+    parts, h, _, _ = _scored(30, scanned=False)
+    f = parts.association.new_place.look_alike
+    # In h, node 0's slot 0 leads to node 1 (entered by its slot 0), 10 m east.
+    t = traversal(0, 0, obs(ANGLES_B, 0))
+    odo = np.array([10.0, 0.0, 0.0])
+    (moved,) = parts.stepper.advance(h, t, odo, ODO_COV, several=True, record=False)
+    assert moved.arrivals[-1].outcome == "known" and moved.arrivals[-1].map_node == 1
+    # The innovation is 0; its covariance the traversal's (node poses near-certain) with the
+    # variances of the two fitted headings (each angle_sigma^2 / 3 for three edges).
+    s = ODO_COV + np.diag([0.0, 0.0, 2 * ANGLE_SIGMA**2 / 3])
+    want = -0.5 * math.log(np.linalg.det(2 * math.pi * s)) - math.log(f)
+    assert moved.score == pytest.approx(want, abs=1e-6)
+
+
 # --- HypothesisTracker: forks, a topology drop, a commit; ratio and bound --------------------
 
 

@@ -35,12 +35,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hsslam.associate import Alignment, Candidate, Decision, mlda
+from hsslam.associate import Alignment, Candidate, Decision, NodeSignature, mlda
 from hsslam.associate.mlda import ScanCache
+from hsslam.associate.scan import scan_probability
 from hsslam.associate.novelty import EdgePrior, NewPlaceModel, log_vacancy, place_density
 from hsslam.associate.odometry import GraphOdometryTest
 from hsslam.config import SLAMConfig
-from hsslam.robot.records import Traversal
+from hsslam.robot.records import Observation, Traversal
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.records import Visit
@@ -214,6 +215,34 @@ class Association:
         floor = best - math.log(self.cfg.hypothesis_ratio)
         kept = [i for i in out if i.log_likelihood >= floor and i.log_likelihood > -math.inf]
         return sorted(kept, key=lambda i: -i.log_likelihood), log_place
+
+    def known_scan(self, obs: Observation, signature: NodeSignature, heading: float) -> float:
+        """The scan's log-likelihood ratio, against "a new place", of an arrival that a
+        hypothesis says is the mapped node with ``signature`` (a known move), as a match
+        scores it: ``-log f`` when the scan passes the test at the known alignment's
+        ``heading``, and ``log(p_scan / gamma_s)`` less where it fails (down to the near-miss
+        floor). 0 where scans are unique (``f = 0``) or the scan test is off.
+
+        Why. Every arrival at a mapped place, a match or a known move alike, repeats that
+        place's scan, which a new place would pass only with probability ``f``. Scored on the
+        match alone, a hypothesis that took a true revisit for a new place (and then finds
+        its "new" region's places as matches) earned ``-log f`` (1.9-2.7 nats on the
+        identical-block world, ``f`` 0.07-0.15) for each arrival that the true hypothesis
+        drove as a known move and earned nothing for.
+        """
+        cfg = self.cfg
+        f = self.new_place.look_alike if cfg.scan_test else 0.0
+        if f <= 0.0:
+            return 0.0
+        key = (signature.scan, heading)
+        p = self._scans.get(obs.scan, key)
+        if p is None:
+            p = scan_probability(obs.scan, heading, signature.scan, self.range_sigma)
+            self._scans.put(obs.scan, key, p)
+        score = -math.log(f)
+        if p > cfg.gamma_s:
+            return score
+        return score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
 
     def _near_misses(self, decision: Decision) -> list[Interpretation]:
         """Matches that passed the odometry and narrowly failed the scan test
