@@ -37,9 +37,9 @@ import numpy as np
 
 from hsslam.associate import Alignment, Candidate, Decision, NodeSignature, mlda
 from hsslam.associate.mlda import ScanCache
-from hsslam.associate.scan import scan_probability
 from hsslam.associate.novelty import EdgePrior, NewPlaceModel, log_vacancy, place_density
 from hsslam.associate.odometry import GraphOdometryTest
+from hsslam.associate.scan import scan_probability
 from hsslam.config import SLAMConfig
 from hsslam.robot.records import Observation, Traversal
 from hsslam.slam.frontend import ArrivalFrontend
