@@ -121,9 +121,7 @@ class HypothesisStepper:
             gate = test.gate(node, alignment)
             dof = self.config.association.innovation_dof or math.inf
             h.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
-            h.score += self.association.known_scan(
-                t.arrival, h.signatures[node], alignment.heading
-            )
+            h.score += self.association.known_scan(t.arrival, h.signatures[node], alignment.heading)
             if gate.p_value <= self.config.association.gamma_o:
                 h.flag = "chi2"
         self.backend.add_factor(h, t, visit, arrive, odo, cov, new_node=False)
