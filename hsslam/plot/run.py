@@ -198,32 +198,44 @@ def reached_from(visits: Sequence[Any]) -> dict[int, int]:
     return parent
 
 
-def _draw_relative_ellipses(
-    ax: Axes, slam: HSSLAM, world: dict[int, np.ndarray], n_sigma: float
-) -> Ellipse | None:
-    """Draw the relative ellipses; returns a legend proxy (a collection of ellipses has no
-    legend handle of its own), ``None`` when there is none to draw."""
+def relative_ellipses(
+    slam: HSSLAM, poses: dict[int, np.ndarray], n_sigma: float
+) -> list[tuple[np.ndarray, float, float, float]]:
+    """The ``n_sigma`` ellipse of every map node (but the first) relative to the node it was
+    first reached from: ``(centre, width, height, angle)`` in the frame of ``poses`` (map
+    node -> ``(x, y, theta)``: the SLAM's map frame, or the world after a fit), metres and
+    degrees; nodes missing from ``poses`` are left out (see the module docstring)."""
     graph = slam.graph
     children: dict[int, list[int]] = defaultdict(list)
     for node, parent in reached_from(slam.best.visits).items():
-        if node in world and parent in world:
+        if node in poses and parent in poses:
             children[parent].append(node)
     est = slam.estimates()
-    centres, widths, heights, angles = [], [], [], []
+    out = []
     for parent, nodes in sorted(children.items()):
         joints = graph.joint_marginals(parent, nodes)
         for node in nodes:
             rel = relative_covariance(
                 gtsam.Pose2(*est[parent]), gtsam.Pose2(*est[node]), joints[node]
             )
-            # ``rel`` is in the node's frame: turn it to the world with the node's heading.
-            c, s = np.cos(world[node][2]), np.sin(world[node][2])
+            # ``rel`` is in the node's frame: turn it with the node's heading in ``poses``.
+            c, s = np.cos(poses[node][2]), np.sin(poses[node][2])
             rot = np.array([[c, -s], [s, c]])
             w, h, a = ellipse_axes(rot @ rel[:2, :2] @ rot.T, n_sigma)
-            centres.append(world[node][:2])
-            widths.append(w)
-            heights.append(h)
-            angles.append(a)
+            out.append((np.asarray(poses[node][:2], dtype=float), w, h, a))
+    return out
+
+
+def _draw_relative_ellipses(
+    ax: Axes, slam: HSSLAM, world: dict[int, np.ndarray], n_sigma: float
+) -> Ellipse | None:
+    """Draw the relative ellipses; returns a legend proxy (a collection of ellipses has no
+    legend handle of its own), ``None`` when there is none to draw."""
+    ellipses = relative_ellipses(slam, world, n_sigma)
+    centres = [e[0] for e in ellipses]
+    widths = [e[1] for e in ellipses]
+    heights = [e[2] for e in ellipses]
+    angles = [e[3] for e in ellipses]
     if not centres:
         return None
     ax.add_collection(
