@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
@@ -170,6 +170,39 @@ class RunLogWriter:
                 topic=topic, message_encoding="json", schema_id=self._event_schema
             )
         self._add(topic, body)
+        self._record_done()
+
+    def add_channel(
+        self,
+        topic: str,
+        schema_name: str,
+        schema_encoding: str,
+        schema_data: bytes,
+        message_encoding: str,
+    ) -> None:
+        """Declare a channel of another tool's data (e.g. a Foxglove scene) in the same file.
+
+        Its topic may not be under ``/hsslam/`` (those are the run records); the readers of
+        :mod:`hsslam.logs.reader` skip it."""
+        self._check_open()
+        if topic.startswith(topics.PREFIX) or topic in self._channels:
+            raise LogError(f"{self.path}: channel {topic!r} is taken or reserved")
+        schema_id = self._mcap.register_schema(
+            name=schema_name, encoding=schema_encoding, data=schema_data
+        )
+        self._channels[topic] = self._mcap.register_channel(
+            topic=topic, message_encoding=message_encoding, schema_id=schema_id
+        )
+
+    def write_messages(self, messages: Sequence[tuple[str, bytes]]) -> None:
+        """Write ``(topic, data)`` messages on channels declared by :meth:`add_channel`, as
+        one record (one flush, one chunk), stamped with the clock like every record."""
+        self._check_open()
+        for topic, _ in messages:
+            if topic.startswith(topics.PREFIX) or topic not in self._channels:
+                raise LogError(f"{self.path}: no channel {topic!r} declared by add_channel")
+        for topic, data in messages:
+            self._add(topic, data)
         self._record_done()
 
     def close(self) -> None:
