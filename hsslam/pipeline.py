@@ -7,7 +7,8 @@ write the outputs. :func:`replay` feeds the SLAM from a run log instead of the s
 Outputs in ``out``: ``summary.json``, ``associations.csv``, ``config.yaml``, ``run.mcap``
 (live runs), ``graph.g2o``, ``trajectory.tum``, ``trajectory_gt.tum`` and ``map.png``;
 ``out`` is checked before the work starts and replaced as a whole when the new result is
-complete (:mod:`hsslam.outdir`).
+complete (:mod:`hsslam.outdir`). A live run's ``run.mcap`` is stamped with simulated time
+(:mod:`hsslam.scene.clock`).
 
 The two TUM files hold one row per pose of the robot at a node, the start first and then
 every arrival in order, at the same time stamps: simulated seconds, the distance the robot
@@ -54,6 +55,7 @@ from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
 from hsslam.robot.params import check_systematic, check_uncertainty
 from hsslam.robot.records import Traversal, TraversalTruth
+from hsslam.scene import SimClock
 from hsslam.slam import HSSLAM, SLAMError, SLAMReport
 from hsslam.world import OccupancyGrid, hse, load_map
 
@@ -364,8 +366,9 @@ def _run_live(
     growth = config.limits.map_growth
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+    clock = SimClock(params.speed_m_s)  # log times: simulated seconds (hsslam.scene.clock)
     log = (
-        RunLogWriter(out / "run.mcap", header, compression=log_compression)
+        RunLogWriter(out / "run.mcap", header, compression=log_compression, clock=clock)
         if out is not None
         else None
     )
@@ -385,6 +388,7 @@ def _run_live(
                 status = f"diverged: the map grew past {growth:g} x the world's nodes"
                 break
             t = sim.traverse(move)
+            clock.advance(_true_length(t))
             if log is not None:
                 log.write_traversal(t)
             traversals.append(t)

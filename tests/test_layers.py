@@ -15,8 +15,8 @@ only what the rules below allow:
    harnesses in explore (:data:`GROUND_TRUTH_HARNESSES`) may.
 2. **the SLAM**: ``hsslam.slam`` and ``hsslam.slam.*``. It imports no ground truth
    (:func:`is_ground_truth`: world, gvg, eval and the harnesses), and nothing above it.
-3. **harness**: ``pipeline``, ``eval``, ``plot``, ``progress``, ``outdir``; they may import one
-   another.
+3. **harness**: ``pipeline``, ``eval``, ``plot``, ``progress``, ``outdir``, ``scene``; they
+   may import one another.
 4. **command line**: ``cli``, ``__main__``.
 
 Every import counts, including those inside functions and under ``TYPE_CHECKING``. A unit is
@@ -72,7 +72,14 @@ GROUND_TRUTH_HARNESSES: Mapping[str, frozenset[str]] = {
 
 SLAM = "hsslam.slam"
 HARNESS = frozenset(
-    {"hsslam.pipeline", "hsslam.eval", "hsslam.plot", "hsslam.progress", "hsslam.outdir"}
+    {
+        "hsslam.pipeline",
+        "hsslam.eval",
+        "hsslam.plot",
+        "hsslam.progress",
+        "hsslam.outdir",
+        "hsslam.scene",
+    }
 )
 CLI = frozenset({"hsslam.cli", "hsslam.__main__"})
 
