@@ -8,7 +8,7 @@ Outputs in ``out``: ``summary.json``, ``associations.csv``, ``config.yaml``, ``r
 (live runs), ``graph.g2o``, ``trajectory.tum``, ``trajectory_gt.tum`` and ``map.png``;
 ``out`` is checked before the work starts and replaced as a whole when the new result is
 complete (:mod:`hsslam.outdir`). A live run's ``run.mcap`` is stamped with simulated time
-(:mod:`hsslam.scene.clock`).
+and, with the ``foxglove`` extra, holds a Foxglove scene of the run (:mod:`hsslam.scene`).
 
 The two TUM files hold one row per pose of the robot at a node, the start first and then
 every arrival in order, at the same time stamps: simulated seconds, the distance the robot
@@ -55,7 +55,7 @@ from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
 from hsslam.robot.params import check_systematic, check_uncertainty
 from hsslam.robot.records import Traversal, TraversalTruth
-from hsslam.scene import SimClock
+from hsslam.scene import SimClock, open_scene
 from hsslam.slam import HSSLAM, SLAMError, SLAMReport
 from hsslam.world import OccupancyGrid, hse, load_map
 
@@ -372,11 +372,15 @@ def _run_live(
         if out is not None
         else None
     )
+    scene = None if log is None else open_scene(log, clock, grid, gvg, slam)
     with _closing(log), _progress(None, progress, "mapping") as bar:
         first = sim.observe()
         if log is not None:
             log.write_start(first)
         slam.start(first)
+        if scene is not None:
+            scene.start(first, sim.pose)
+            slam.observers.append(scene)
         while True:
             move = slam.next_move()
             if move is None:
@@ -401,6 +405,8 @@ def _run_live(
             bar.set_postfix(
                 nodes=len(slam.belief), open=slam.belief.n_open(), km=f"{slam.travel_m / 1e3:.1f}"
             )
+        if scene is not None:
+            scene.finish()
     return _finish(
         slam,
         traversals,
