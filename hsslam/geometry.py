@@ -14,6 +14,30 @@ Composing with constant poses (the pipeline's ``depart_rot * odometry * arrive_r
 ``A * (o * Expmap(eta)) * B = (A o B) * Expmap(Ad_{B^-1} eta)`` exactly, so the left constant
 does not change the local covariance and the right one maps it by the adjoint of ``B^-1``.
 
+Which layer uses which. Additive only in the robot and its records; gtsam's local convention
+from the SLAM's odometry model on, with one conversion between them:
+
+- ``robot`` (``covariance.odometry_covariance``, the simulator), ``robot.records`` and
+  ``logs``: additive, departure frame. ``Traversal.covariance`` is stored and logged so (the
+  record format).
+- ``calibrate.pc_method.recalibrate``: additive, first order (analysis; the SLAM
+  re-integrates through ``OdometryModel``).
+- ``odometry.OdometryModel.relative_pose``: **the one conversion**, the robot's additive
+  covariance to local (:func:`additive_to_local`); ``lie_covariance`` is local by
+  construction.
+- the SLAM (``slam.facade``, ``stepper``, ``association``, ``mapping``) and the edge prior
+  (``associate.novelty.EdgePrior``): the traversal's ``(odometry, covariance)``, local.
+- ``slam.frontend`` -> :func:`node_measurement` and ``associate.odometry.GraphOdometryTest``:
+  local in, local out (a factor's ``R``, the gate's ``S``). The frontend still passes the
+  covariance through additive coordinates and back (``frontend._through_additive``), a
+  rounding-level round trip kept so that results stay bit-identical with the pinned runs.
+- ``backend`` (``PoseGraph``, the gate): local (gtsam's ``noiseModel.Gaussian``).
+- plots and the covariance notebook: local, shown as additive (:func:`local_to_additive`)
+  where compared with a Monte Carlo scatter of ``(x, y, theta)``.
+
+:func:`relative_measurement` is :func:`node_measurement` for a record's additive covariance
+(analysis and tests that start from ``Traversal.covariance``).
+
 Everything here is pure math on numpy arrays and ``gtsam.Pose2``; it imports only
 :mod:`hsslam.errors`, so the SLAM's odometry model (:mod:`hsslam.odometry`), the association
 and the SLAM can share it without importing one another. Bad input raises
@@ -109,6 +133,37 @@ def relative_measurement(
     depart_heading_var: float = 0.0,
     arrive_heading_var: float = 0.0,
 ) -> tuple[gtsam.Pose2, np.ndarray]:
+    """:func:`node_measurement` of a traversal record: ``covariance`` is the record's
+    additive one (``Traversal.covariance``, departure frame), converted once with
+    :func:`additive_to_local`. The SLAM's covariances are local already
+    (:meth:`hsslam.odometry.OdometryModel.relative_pose`); it calls :func:`node_measurement`.
+    """
+    odo = _odometry3(odometry)
+    return node_measurement(
+        odo,
+        additive_to_local(covariance, odo[2]),
+        depart_heading,
+        arrive_heading,
+        depart_heading_var,
+        arrive_heading_var,
+    )
+
+
+def _odometry3(odometry: object) -> np.ndarray:
+    odo = np.asarray(odometry, dtype=float).reshape(-1)
+    if odo.shape != (3,) or not np.all(np.isfinite(odo)):
+        raise AssociationError(f"odometry: expected finite (dx, dy, dtheta), got {odometry!r}")
+    return odo
+
+
+def node_measurement(
+    odometry: object,
+    local_covariance: object,
+    depart_heading: float,
+    arrive_heading: float,
+    depart_heading_var: float = 0.0,
+    arrive_heading_var: float = 0.0,
+) -> tuple[gtsam.Pose2, np.ndarray]:
     """The measured pose of the arrival node's frame in the departure node's frame.
 
     Parameters
@@ -116,9 +171,9 @@ def relative_measurement(
     odometry
         ``(dx, dy, dtheta)`` of the robot's arrival pose in the departure frame (metres,
         radians), as ``Traversal.odometry``.
-    covariance
-        Its 3x3 covariance in additive coordinates of the departure frame
-        (``Traversal.covariance``).
+    local_covariance
+        Its 3x3 covariance in gtsam's local convention at ``odometry`` (m^2, rad^2), as
+        :meth:`hsslam.odometry.OdometryModel.relative_pose` gives it.
     depart_heading
         Robot heading in the departure node's frame when it left (radians).
     arrive_heading
@@ -136,9 +191,7 @@ def relative_measurement(
         ``Rot(e) * z = z * Expmap(Ad_{z^-1} (0, 0, e))``; an arrive-heading error gives
         ``z * Expmap((0, 0, -e))``. Both are treated as independent of the odometry.
     """
-    odo = np.asarray(odometry, dtype=float).reshape(-1)
-    if odo.shape != (3,) or not np.all(np.isfinite(odo)):
-        raise AssociationError(f"odometry: expected finite (dx, dy, dtheta), got {odometry!r}")
+    odo = _odometry3(odometry)
     for name, var in (
         ("depart_heading_var", depart_heading_var),
         ("arrive_heading_var", arrive_heading_var),
@@ -148,7 +201,7 @@ def relative_measurement(
     o = gtsam.Pose2(*odo)
     right = gtsam.Pose2(0.0, 0.0, -arrive_heading)
     z = gtsam.Pose2(0.0, 0.0, depart_heading).compose(o).compose(right)
-    r = compose_right(additive_to_local(covariance, odo[2]), right)
+    r = compose_right(local_covariance, right)
     e3 = np.array([0.0, 0.0, 1.0])
     lever = np.asarray(z.inverse().AdjointMap(), dtype=float) @ e3
     r = r + depart_heading_var * np.outer(lever, lever) + arrive_heading_var * np.outer(e3, e3)

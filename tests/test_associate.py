@@ -347,7 +347,8 @@ def simulate_loop(rng: np.random.Generator, sigma_add: np.ndarray, sigma_angle: 
         # The headings the robot measures are noisy, as the alignment's fitted heading is.
         meas_depart = depart_heading + (rng.normal(0, math.sqrt(hvar)) if k else 0.0)
         meas_arrive = arrive_heading + rng.normal(0, math.sqrt(hvar))
-        test = GraphOdometryTest(g, k, meas_depart, odo, sigma_add, hvar if k else 0.0, hvar)
+        local = additive_to_local(sigma_add, odo[2])
+        test = GraphOdometryTest(g, k, meas_depart, odo, local, hvar if k else 0.0, hvar)
         if k < 3:
             z, r = test.measurement(Alignment(meas_arrive, (0,), 0.0))
             g.add_node(k + 1, k, z, r)
@@ -597,7 +598,8 @@ def test_mlda_over_a_pose_graph():
     true_rel = g.estimate(3).between(g.estimate(1)).compose(gtsam.Pose2(0, 0, 0.5))
     sigma = np.diag([1.0, 1.0, 0.02]) ** 2
     odo = np.array([true_rel.x(), true_rel.y(), true_rel.theta()]) + np.array([0.8, -0.5, 0.01])
-    test = GraphOdometryTest(g, 3, 0.0, odo, sigma, 0.0, heading_variance(SIGMA_ANGLE, 3))
+    local = additive_to_local(sigma, odo[2])
+    test = GraphOdometryTest(g, 3, 0.0, odo, local, 0.0, heading_variance(SIGMA_ANGLE, 3))
     sig_t = signature(T_SLOTS, scan=stored_scan(WORLDS["T"], rng))
     obs = t_node(rng, 0.5)
     d = mlda(

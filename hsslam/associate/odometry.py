@@ -23,7 +23,7 @@ from hsslam.associate.records import Alignment
 from hsslam.backend import PoseGraph, mahalanobis_gate
 from hsslam.backend.gate import chi2_sf
 from hsslam.backend.records import GateResult
-from hsslam.geometry import relative_measurement
+from hsslam.geometry import node_measurement
 
 
 class OdometryTest(Protocol):
@@ -102,7 +102,10 @@ class GraphOdometryTest:
     depart_heading
         Robot heading in that node's frame when it left (radians).
     odometry, covariance
-        ``Traversal.odometry`` and ``Traversal.covariance`` (additive, departure frame).
+        The traversal's relative pose ``(dx, dy, dtheta)`` (metres, radians; departure
+        frame) and its 3x3 covariance in gtsam's local convention, as
+        :meth:`hsslam.odometry.OdometryModel.relative_pose` gives them (a record's additive
+        ``Traversal.covariance`` goes through :func:`hsslam.geometry.additive_to_local`).
     depart_heading_var, arrive_heading_var
         Variances (rad^2) of the departure heading and of an alignment's fitted heading.
 
@@ -123,7 +126,7 @@ class GraphOdometryTest:
 
     def measurement(self, alignment: Alignment) -> tuple[gtsam.Pose2, np.ndarray]:
         """``(z, R)`` of the candidate's frame in the departure node's frame."""
-        return relative_measurement(
+        return node_measurement(
             self.odometry,
             self.covariance,
             self.depart_heading,

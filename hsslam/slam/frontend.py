@@ -6,7 +6,8 @@ heading at the node's first visit (DESIGN.md puts it along an edge; the heading 
 as good, because the edges' directions are stored in that frame anyway). An arrival's
 alignment gives the robot's heading in the node frame, so a factor's measurement is
 ``Rot(depart heading) * odometry * Rot(arrive heading)^-1``, with the variances of both fitted
-headings added (:func:`hsslam.associate.covariance.relative_measurement`).
+headings added (:func:`hsslam.geometry.node_measurement`). Covariances here are in gtsam's
+local convention throughout (see :mod:`hsslam.geometry` for which layer uses which).
 """
 
 from __future__ import annotations
@@ -17,10 +18,10 @@ import gtsam
 import numpy as np
 
 from hsslam.associate import Alignment, NodeSignature, deterministic_alignments
-from hsslam.associate.covariance import local_to_additive, relative_measurement
 from hsslam.associate.deterministic import heading_variance
 from hsslam.associate.odometry import GraphOdometryTest
 from hsslam.backend import PoseGraph
+from hsslam.geometry import additive_to_local, local_to_additive, node_measurement
 from hsslam.robot.records import Observation
 from hsslam.slam.records import Visit
 
@@ -65,9 +66,13 @@ class ArrivalFrontend:
         """``(z, R)``: the arrival node's frame in the departure node's frame, from the
         odometry ``odo`` with its covariance ``cov`` (gtsam's local convention) and the
         robot's headings (and their variances) in the two node frames."""
-        additive = local_to_additive(cov, odo[2])
-        return relative_measurement(
-            odo, additive, depart_heading, arrive_heading, depart_var, arrive_var
+        return node_measurement(
+            odo,
+            _through_additive(cov, odo[2]),
+            depart_heading,
+            arrive_heading,
+            depart_var,
+            arrive_var,
         )
 
     def odometry_test(
@@ -86,11 +91,24 @@ class ArrivalFrontend:
             depart.node,
             depart.heading,
             odo,
-            local_to_additive(cov, odo[2]),
+            _through_additive(cov, odo[2]),
             depart.heading_var,
             heading_variance(self.angle_sigma, degree),
             dof,
         )
+
+
+def _through_additive(cov: np.ndarray, theta: float) -> np.ndarray:
+    """The local covariance ``cov`` of an odometry with heading ``theta`` (radians) taken to
+    additive coordinates and back: the identity up to rounding (about 1e-16 relative).
+
+    Why it is kept. Every factor and gate was built through this round trip (the measurement
+    took the record's additive convention) when the reference runs' decisions and summaries
+    were pinned; without it the arithmetic differs in the last bits and iSAM2 carries that
+    into the estimates (node ATE moves by about 1e-9 relative; the same decisions on the
+    small-run replay and three generated worlds). Drop it in a change that may move numbers.
+    """
+    return additive_to_local(local_to_additive(cov, theta), theta)
 
 
 __all__ = ["ArrivalFrontend"]
