@@ -16,6 +16,7 @@ from hsslam.associate import (
     Alignment,
     AssociationError,
     Candidate,
+    FunctionOdometryTest,
     GraphOdometryTest,
     NodeSignature,
     additive_to_local,
@@ -503,7 +504,7 @@ def fake_odometry(truth: dict[int, float]):
         d2 = (ang_diff(alignment.heading, truth[node]) / 0.02) ** 2
         return d2, float(chi2.sf(d2, 3))
 
-    return odo
+    return FunctionOdometryTest(odo)
 
 
 def test_mlda_none_one_two_candidates():
@@ -581,7 +582,9 @@ def test_mlda_scan_layer_rejects_other_geometry_and_odometry_picks_plus_heading(
     assert d.kind == "match" and d.counts["deterministic"] == 4 and d.counts["odometry"] == 1
     assert ang_diff(d.match[1].heading, 2.0) < TOL
     # With odometry too weak to tell the headings apart, the plus is ambiguous with itself.
-    d = mlda(obs_plus, [Candidate(6, sig_plus)], lambda n, a: (1.0, 0.8), **kw)
+    d = mlda(
+        obs_plus, [Candidate(6, sig_plus)], FunctionOdometryTest(lambda n, a: (1.0, 0.8)), **kw
+    )
     assert d.kind == "ambiguous" and d.counts["scan"] == 4 and d.counts["nodes"] == 1
 
 

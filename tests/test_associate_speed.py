@@ -17,6 +17,7 @@ from scipy.stats import chi2
 
 from hsslam.associate import (
     Candidate,
+    FunctionOdometryTest,
     NodeSignature,
     angle_tolerance,
     deterministic_alignments,
@@ -251,18 +252,36 @@ def test_mlda_calls_prefetch_once_with_the_deterministic_survivors():
         Candidate(4, NodeSignature(tee, "meet", EMPTY_SCAN), None),  # degree 3: filtered
         Candidate(2, NodeSignature(plus, "meet", EMPTY_SCAN), None),
     ]
-    calls: list[list[int]] = []
 
     def odometry(node: int, alignment: Alignment) -> tuple[float, float]:
         d2 = 1.0 + node + abs(alignment.heading)
         return d2, float(chi2.sf(d2, 3))
 
-    with_prefetch = lambda node, alignment: odometry(node, alignment)  # noqa: E731
-    with_prefetch.prefetch = calls.append
-    plain = mlda(obs, cands, odometry, angle_tol=TOL, sigma_range=0.05, use_scan=False)
-    fetched = mlda(obs, cands, with_prefetch, angle_tol=TOL, sigma_range=0.05, use_scan=False)
-    assert calls == [[2, 9]]
+    class Recording:
+        """An OdometryTest (structurally) that records its prefetch calls and tests."""
+
+        def __init__(self) -> None:
+            self.calls: list[tuple[str, object]] = []
+
+        def prefetch(self, nodes):
+            self.calls.append(("prefetch", list(nodes)))
+
+        def __call__(self, node, alignment):
+            self.calls.append(("test", node))
+            d2, p = odometry(node, alignment)
+            return d2, p, math.nan
+
+    recording = Recording()
+    kw = {"angle_tol": TOL, "sigma_range": 0.05, "use_scan": False}
+    plain = mlda(obs, cands, FunctionOdometryTest(odometry), **kw)
+    fetched = mlda(obs, cands, recording, **kw)
+    assert recording.calls[0] == ("prefetch", [2, 9])
+    assert [c for c in recording.calls if c[0] == "prefetch"] == [("prefetch", [2, 9])]
+    assert {n for kind, n in recording.calls[1:]} == {2, 9}
     assert fetched == plain
+    # No deterministic survivor: nothing to prefetch, nothing tested.
+    empty = Recording()
+    assert mlda(obs, cands[1:2], empty, **kw).kind == "new" and empty.calls == []
     # Node 9 enters through slot 0 or 1 (2 shifts), node 2 through any (4 shifts).
     assert plain.counts["deterministic"] == 6
 

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.stats import beta
 
-from hsslam.associate import Candidate, mlda
+from hsslam.associate import Candidate, FunctionOdometryTest, mlda
 from hsslam.associate.novelty import (
     FAR_D2,
     UNIFORM_WEIGHT,
@@ -82,6 +82,7 @@ def test_new_place_test_removes_a_match_a_look_alike_explains_better():
     node 7 elsewhere but close enough for the gate (log-likelihood -6)."""
     obs, sig = _plus_case(np.random.default_rng(21))
 
+    @FunctionOdometryTest
     def odo(node, alignment):
         if abs(math.remainder(alignment.heading - 2.0, 2 * math.pi)) > 0.1:
             return 1e3, 0.0, -500.0
@@ -97,7 +98,8 @@ def test_new_place_test_removes_a_match_a_look_alike_explains_better():
     d = mlda(obs, cands[1:], odo, log_new_place=-3.0, **kw)
     assert d.kind == "new" and d.counts["scan"] == 1 and d.counts["place"] == 0
     # An odometry test without a log-likelihood is never removed by it.
-    d = mlda(obs, cands[1:], lambda n, a: odo(n, a)[:2], log_new_place=-3.0, **kw)
+    two = FunctionOdometryTest(lambda n, a: odo.fn(n, a)[:2])
+    d = mlda(obs, cands[1:], two, log_new_place=-3.0, **kw)
     assert d.kind != "new"
 
 
@@ -109,6 +111,7 @@ def test_far_hypotheses_are_scan_tested_and_reported():
     rng = np.random.default_rng(22)
     obs, sig = _plus_case(rng)
 
+    @FunctionOdometryTest
     def odo(node, alignment):
         off = abs(math.remainder(alignment.heading - 2.0, 2 * math.pi))
         if node == 6:
@@ -200,7 +203,7 @@ def test_scan_cache_gives_the_same_decision_without_testing_again(monkeypatch):
 
     rng = np.random.default_rng(23)
     obs, sig = _plus_case(rng)
-    odo = lambda n, a: (0.5, 0.9, 2.0)  # noqa: E731 - every heading passes the gate
+    odo = FunctionOdometryTest(lambda n, a: (0.5, 0.9, 2.0))  # every heading passes the gate
     kw = {"angle_tol": TOL, "sigma_range": 0.05}
     cands = [Candidate(6, sig), Candidate(7, sig)]
     calls = []

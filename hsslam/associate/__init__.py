@@ -34,6 +34,7 @@ from hsslam.associate.deterministic import (
 )
 from hsslam.associate.mlda import DEFAULT_GAMMA_O, DEFAULT_GAMMA_S, mlda
 from hsslam.associate.odometry import (
+    FunctionOdometryTest,
     GraphOdometryTest,
     OdometryTest,
     gaussian_log_likelihood,
@@ -58,6 +59,7 @@ __all__ = [
     "AssociationError",
     "Candidate",
     "Decision",
+    "FunctionOdometryTest",
     "GraphOdometryTest",
     "Hypothesis",
     "NodeSignature",

@@ -28,7 +28,7 @@ layer mainly removes geometrically different nodes, and its model (a fitted offs
 trimming) is rougher than the odometry's, so ``gamma_s = 1e-3``.
 
 The function is pure: it reads the candidates and calls ``odometry`` (which may read the
-backend), and changes nothing.
+backend and cache what it read), and changes nothing else.
 """
 
 from __future__ import annotations
@@ -79,19 +79,16 @@ def _odometry_layer(
     """Odometry-test every hypothesis of ``det``: those with ``p > gamma_o`` (in order),
     the certainly different places (:func:`_certainly_other_places`, for the far scan
     tests), and all of them as tested."""
-    # An odometry test may fetch what it needs for all hypotheses at once (one joint-marginal
-    # query for every candidate node, see PoseGraph.joint_marginals) when it offers `prefetch`.
-    prefetch = getattr(odometry, "prefetch", None)
-    if prefetch is not None and det:
-        prefetch(sorted({h.node for h in det}))
+    # The test fetches what it needs for all hypotheses at once (GraphOdometryTest: one
+    # joint-marginal query for every candidate node, see PoseGraph.joint_marginals).
+    if det:
+        odometry.prefetch(sorted({h.node for h in det}))
     odo: list[tuple[Hypothesis, Candidate]] = []
     far: list[tuple[Hypothesis, Candidate]] = []
     tested_all: list[Hypothesis] = []
     by_node = {c.node: c for c in cands}
     for hyp in det:
-        result = odometry(hyp.node, hyp.alignment)
-        d2, p = float(result[0]), float(result[1])
-        loglik = float(result[2]) if len(result) > 2 else math.nan
+        d2, p, loglik = odometry(hyp.node, hyp.alignment)
         tested = Hypothesis(hyp.node, hyp.alignment, d2, p, math.nan, loglik)
         tested_all.append(tested)
         if p > gamma_o:
@@ -169,11 +166,12 @@ def mlda(
     candidates
         Open map nodes with their signatures and unexplored slots.
     odometry
-        ``odometry(node, alignment) -> (d2, p_value)`` or ``(d2, p_value, log_likelihood)``
-        (the log density of the innovation, for the new-place test), e.g. a
-        :class:`~hsslam.associate.odometry.GraphOdometryTest` of this traversal. If it has a
-        ``prefetch(nodes)`` attribute, that is called once with the sorted distinct nodes of
-        the hypotheses that passed the deterministic layer, before any test.
+        The odometry test of this traversal (:class:`~hsslam.associate.odometry.
+        OdometryTest`): ``odometry.prefetch(nodes)`` is called once with the sorted distinct
+        nodes of the hypotheses that passed the deterministic layer, before any
+        ``odometry(node, alignment) -> (d2, p_value, log_likelihood)``; e.g. a
+        :class:`~hsslam.associate.odometry.GraphOdometryTest`, or a plain function in a
+        :class:`~hsslam.associate.odometry.FunctionOdometryTest`.
     angle_tol
         Deterministic angle tolerance (radians), see
         :func:`~hsslam.associate.deterministic.angle_tolerance`.

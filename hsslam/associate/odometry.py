@@ -5,14 +5,15 @@ The test is the backend's Mahalanobis gate (:func:`hsslam.backend.mahalanobis_ga
 ``R`` its local covariance, ``e = Logmap(z^-1 * x_i^-1 x_j)``, ``S = H J H^T + R`` (``J`` the
 6x6 joint marginal of ``x_i, x_j``), ``d2 = e^T S^-1 e`` and the p-value is the chi-square(3)
 survival function of ``d2``. This module adds the self-loop case (``i == j``, where the
-prediction is the identity with no uncertainty) and a callable that closes over one traversal,
-which is what :func:`hsslam.associate.mlda` consumes.
+prediction is the identity with no uncertainty) and the :class:`OdometryTest` protocol that
+:func:`hsslam.associate.mlda` consumes, with its implementation over the pose graph
+(:class:`GraphOdometryTest`, closed over one traversal) and an adapter for plain functions.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -27,13 +28,37 @@ from hsslam.geometry import node_measurement
 
 
 class OdometryTest(Protocol):
-    """What MLDA's odometry layer calls: ``test(node, alignment) -> (d2, p_value)`` or
-    ``(d2, p_value, log_likelihood)`` (the log density of the innovation, for the new-place
-    test and for scoring map hypotheses). A test may also offer ``prefetch(nodes)``, which
-    MLDA calls once with every node it is about to test (:class:`GraphOdometryTest` does:
-    one joint-marginal query for all of them); a plain function is a test too."""
+    """What MLDA's odometry layer calls, for one traversal.
 
-    def __call__(self, node: int, alignment: Alignment, /) -> tuple[float, ...]: ...
+    ``prefetch(nodes)`` is called once per MLDA call, with the sorted distinct nodes of every
+    hypothesis the deterministic layer kept, before any test (and not at all when it kept
+    none): :class:`GraphOdometryTest` fetches all their joint marginals in one query there.
+    ``test(node, alignment)`` gives ``(d2, p_value, log_likelihood)``: the squared
+    Mahalanobis distance, its chi-square(3) p-value and the log density of the innovation
+    (for the new-place test and for scoring map hypotheses; NaN when the test has none).
+    :class:`FunctionOdometryTest` makes one of a plain function.
+    """
+
+    def prefetch(self, nodes: Sequence[int], /) -> None: ...
+
+    def __call__(self, node: int, alignment: Alignment, /) -> tuple[float, float, float]: ...
+
+
+@dataclass(frozen=True)
+class FunctionOdometryTest:
+    """An :class:`OdometryTest` of a function ``fn(node, alignment) -> (d2, p_value)`` or
+    ``(d2, p_value, log_likelihood)`` (tests, analyses): nothing to prefetch, and a
+    log-likelihood the function does not give is NaN."""
+
+    fn: Callable[[int, Alignment], Sequence[float]]
+
+    def prefetch(self, nodes: Sequence[int], /) -> None:
+        """Nothing to fetch ahead."""
+
+    def __call__(self, node: int, alignment: Alignment, /) -> tuple[float, float, float]:
+        result = self.fn(node, alignment)
+        loglik = float(result[2]) if len(result) > 2 else math.nan
+        return float(result[0]), float(result[1]), loglik
 
 
 def odometry_gate(
@@ -135,7 +160,7 @@ class GraphOdometryTest:
             self.arrive_heading_var,
         )
 
-    def prefetch(self, nodes: Sequence[int]) -> None:
+    def prefetch(self, nodes: Sequence[int], /) -> None:
         """Fetch the joint marginals of the departure node with ``nodes`` in one query."""
         self._joints.update(self.graph.joint_marginals(self.depart_node, nodes))
 
@@ -145,7 +170,7 @@ class GraphOdometryTest:
         joint = self._joints.get(candidate)
         return odometry_gate(self.graph, self.depart_node, candidate, z, r, joint=joint)
 
-    def __call__(self, candidate: int, alignment: Alignment) -> tuple[float, float, float]:
+    def __call__(self, candidate: int, alignment: Alignment, /) -> tuple[float, float, float]:
         gate = self.gate(candidate, alignment)
         loglik = innovation_log_likelihood(gate.d2, gate.innovation_covariance, self.dof)
         return gate.d2, gate.p_value, loglik
