@@ -6,11 +6,14 @@ from __future__ import annotations
 import logging
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from hsslam.errors import HSSLAMError
+
+if TYPE_CHECKING:
+    from hsslam.eval.report import RunReport
 
 app = typer.Typer(
     name="hsslam",
@@ -199,43 +202,45 @@ def _load_config(path: Path | None, **overrides: object):
     return base.with_overrides(**overrides)
 
 
-def _report(result, out: Path) -> None:
-    s = result.summary
-    a = s["associations"]
-    piece = s.get("world", {}).get("piece")
-    if piece and piece["pieces"] > 1:
+def _report(report: RunReport, out: Path) -> None:
+    """The run's lines on the terminal, from its report's typed fields."""
+    piece = report.setup.piece
+    if piece.pieces > 1:
         typer.echo(
-            f"mapped GVG piece {piece['rank'] + 1} of {piece['pieces']} by size "
-            f"({piece['nodes']} nodes, from node {piece['start_node']}); "
-            f"{piece['left_out_nodes']} GVG nodes outside it left out"
+            f"mapped GVG piece {piece.rank + 1} of {piece.pieces} by size "
+            f"({len(piece.gvg)} nodes, from node {piece.start_node}); "
+            f"{piece.left_out} GVG nodes outside it left out"
         )
-    if s.get("ground_truth", True):
+    s = report.slam_report
+    m, travel = report.metrics, report.travel_length_m
+    if m is not None and travel is not None:
+        a = m.associations
         truth = (
-            f"associations: {a['correct']} correct, {a['false_match']} false, "
-            f"{a['missed_match']} missed, {a['ambiguous']} ambiguous; "
-            f"success {100 * s['success_rate']:.1f} %; "
-            f"map {'correct' if s['map_correct'] else 'WRONG'}; "
-            f"travel {s['travel_length_m'] / 1000:.1f} km; "
+            f"associations: {a.correct} correct, {a.false_match} false, "
+            f"{a.missed_match} missed, {a.ambiguous} ambiguous; "
+            f"success {100 * m.success_rate:.1f} %; "
+            f"map {'correct' if m.map_correct else 'WRONG'}; "
+            f"travel {travel / 1000:.1f} km; "
         )
-        ate = f"node ATE {s['node_ate_m']:.1f} m; "
+        ate = f"node ATE {m.node_ate_m:.1f} m; "
     else:
-        truth = f"no ground truth ({s['ground_truth_note']}); "
-        truth += f"odometric travel {s['odometric_travel_m'] / 1000:.1f} km; "
+        truth = f"no ground truth ({report.ground_truth_note}); "
+        truth += f"odometric travel {s.odometric_travel_m / 1000:.1f} km; "
         ate = ""
     typer.echo(
-        f"{s['mapped_nodes']} nodes mapped of {s['gvg_nodes']} GVG nodes, {s['arrivals']} arrivals; "
-        f"{truth}max open nodes {s['max_open_nodes']}; "
-        f"hypotheses alive at most {s.get('hypotheses', {}).get('max_alive', 1)}; "
-        f"{ate}{s['wall_time_s']:.1f} s"
+        f"{s.mapped_nodes} nodes mapped of {report.gvg_nodes} GVG nodes, "
+        f"{report.arrivals} arrivals; {truth}max open nodes {s.max_open_nodes}; "
+        f"hypotheses alive at most {s.hypotheses.max_alive}; "
+        f"{ate}{report.wall_time_s:.1f} s"
     )
-    if s.get("first_error_association") is not None:
+    if m is not None and m.first_error is not None:
         typer.echo(
-            f"first wrong association: number {s['first_error_association'] + 1} "
-            f"({100 * s['clean_fraction']:.1f} % of the world's edges mapped before it)"
+            f"first wrong association: number {m.first_error + 1} "
+            f"({100 * m.clean_fraction:.1f} % of the world's edges mapped before it)"
         )
-    if s.get("status", "complete") != "complete":
-        typer.echo(f"note: {s['status']}", err=True)
-    gt = ", trajectory_gt.tum" if s.get("ground_truth", True) else ""
+    if report.status != "complete":
+        typer.echo(f"note: {report.status}", err=True)
+    gt = ", trajectory_gt.tum" if report.ground_truth else ""
     typer.echo(
         f"wrote {out}/summary.json, associations.csv, map.png, graph.g2o, trajectory.tum{gt}"
     )

@@ -3,6 +3,8 @@
 :func:`run` reads as its steps: build the world and its GVG, make the robot and the
 simulator, drive the SLAM live while logging every record, evaluate against ground truth,
 write the outputs. :func:`replay` feeds the SLAM from a run log instead of the simulator.
+Both return a frozen :class:`hsslam.eval.report.RunReport`, from which the outputs are
+written (``summary.json`` is its :meth:`~hsslam.eval.report.RunReport.to_summary`).
 
 Outputs in ``out``: ``summary.json``, ``associations.csv``, ``config.yaml``, ``run.mcap``
 (live runs), ``graph.g2o``, ``trajectory.tum``, ``trajectory_gt.tum`` and ``map.png``;
@@ -28,13 +30,12 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import json
 import logging
 import math
 import platform
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,7 @@ from hsslam import __version__
 from hsslam.config import SLAMConfig
 from hsslam.errors import HSSLAMError, LogError
 from hsslam.eval.metrics import Arrival, RunMetrics, evaluate_run
+from hsslam.eval.report import RunReport, RunSetup
 from hsslam.gvg import extract_gvg
 from hsslam.gvg.graph import GVG
 from hsslam.gvg.pieces import Piece, select_piece
@@ -181,18 +183,8 @@ class WorldSpec:
         raise LogError(f"{source}: header field 'world' has unknown kind {kind!r}")
 
 
-@dataclass
-class RunResult:
-    """What a run or replay produced."""
-
-    summary: dict[str, Any]
-    slam: HSSLAM
-    metrics: RunMetrics | None  # None for a log without ground truth
-    truths: list[int]
-    out: Path | None
-    grid: OccupancyGrid
-    gvg: GVG
-    traversals: list[Traversal] = field(default_factory=list)
+#: The name :func:`run` and :func:`replay`'s result had before it was a frozen report.
+RunResult = RunReport
 
 
 def build_world(spec: WorldSpec) -> tuple[OccupancyGrid, GVG]:
@@ -309,7 +301,7 @@ def run(
     out: Path | None,
     progress: bool = True,
     log_compression: str = "zstd",
-) -> RunResult:
+) -> RunReport:
     """A live run: simulate, map, log, evaluate, write outputs (see the module docstring).
 
     With ``out=None`` nothing is written (no log, no files): what a sweep wants. The run log
@@ -328,8 +320,7 @@ def run(
         return _run_live(world, *settings, None)
     with staged(out, "run") as stage:
         result = _run_live(world, *settings, stage)
-    result.out = out
-    return result
+    return replace(result, out=out)
 
 
 def _run_live(
@@ -341,7 +332,7 @@ def _run_live(
     progress: bool,
     log_compression: str,
     out: Path | None,
-) -> RunResult:
+) -> RunReport:
     """:func:`run`'s steps, writing into ``out`` (the staging directory) when given."""
     began = time.perf_counter()
     grid, piece = world_piece(world)
@@ -397,26 +388,9 @@ def _run_live(
             bar.set_postfix(
                 nodes=len(slam.belief), open=slam.belief.n_open(), km=f"{slam.travel_m / 1e3:.1f}"
             )
-    return _finish(
-        slam,
-        traversals,
-        start_node,
-        gvg,
-        grid,
-        config,
-        out,
-        began,
-        params.speed_m_s,
-        {
-            "uncertainty": uncertainty,
-            "seed": seed,
-            "systematic": list(systematic),
-            "world": {**world.reference(), "piece": piece.summary()},
-            "status": status,
-            "truncated_log": False,
-            "robot": params.to_dict(),
-        },
-    )
+    setup = RunSetup(uncertainty, seed, systematic, world.reference(), piece, params)
+    ended = _Ending(status, truncated_log=False)
+    return _finish(slam, traversals, start_node, grid, config, out, began, setup, ended)
 
 
 @contextlib.contextmanager
@@ -435,7 +409,7 @@ def replay(
     out: Path,
     map_path: Path | None = None,
     progress: bool = True,
-) -> RunResult:
+) -> RunReport:
     """Feed the SLAM from a run log (the robot's recorded moves), with the log's config or
     ``config``; a log cut short replays up to its last complete record and says so.
 
@@ -443,8 +417,7 @@ def replay(
     written atomically (see :mod:`hsslam.outdir`)."""
     with staged(out, "run", not_in=Path(log_path).parent) as stage:
         result = _replay(log_path, config, stage, map_path, progress)
-    result.out = out
-    return result
+    return replace(result, out=out)
 
 
 def _replay(
@@ -453,7 +426,7 @@ def _replay(
     out: Path,
     map_path: Path | None,
     progress: bool,
-) -> RunResult:
+) -> RunReport:
     """:func:`replay`'s steps, writing into ``out`` (the staging directory)."""
     began = time.perf_counter()
     log = read_run_log(log_path)
@@ -502,21 +475,19 @@ def _replay(
             bar.update(1)
     if log.truncated:
         status = f"truncated log: {log.message}"
-    extra = {
-        "replay_of": str(log_path),
-        "seed": log.header.seed,
-        "uncertainty": log.header.extra.get("uncertainty"),
-        "systematic": [params.systematic.E_d, params.systematic.E_b],
-        "world": {**ref, "piece": piece.summary()},
-        "status": status,
-        "truncated_log": bool(log.truncated),
-        "robot": params.to_dict(),
-    }
+    setup = RunSetup(
+        log.header.extra.get("uncertainty"),
+        log.header.seed,
+        (params.systematic.E_d, params.systematic.E_b),
+        ref,
+        piece,
+        params,
+        replay_of=str(log_path),
+    )
+    ended = _Ending(status, bool(log.truncated), no_truth)
     if start_node < 0:
         start_node = piece.start_node
-    return _finish(
-        slam, done, start_node, gvg, grid, config, out, began, params.speed_m_s, extra, no_truth
-    )
+    return _finish(slam, done, start_node, grid, config, out, began, setup, ended)
 
 
 def _log_setup(what: str, gvg: GVG, params: RobotParams, uncertainty: Any) -> None:
@@ -547,174 +518,93 @@ def _missing_truth(traversals: list[Traversal]) -> str | None:
     )
 
 
+@dataclass(frozen=True)
+class _Ending:
+    """How a run's loop ended: its status, whether its log was cut short, and why it cannot
+    be evaluated (``None`` when every traversal has its truth)."""
+
+    status: str
+    truncated_log: bool
+    no_truth: str | None = None
+
+
 def _finish(
     slam: HSSLAM,
     traversals: list[Traversal],
     start_node: int,
-    gvg: GVG,
     grid: OccupancyGrid,
     config: SLAMConfig,
     out: Path | None,
     began: float,
-    speed_m_s: float,
-    extra: dict[str, Any],
-    no_truth: str | None = None,
-) -> RunResult:
-    report = slam.report()
+    setup: RunSetup,
+    ended: _Ending,
+) -> RunReport:
+    """Evaluate the run, make its report and write the outputs into ``out`` (if any)."""
+    gvg = setup.piece.gvg
+    slam_report = slam.report()
     # A traversal the SLAM could not take (a run stopped as diverged) has no arrival.
-    traversals = traversals[: len(report.arrivals)]
+    traversals = traversals[: len(slam_report.arrivals)]
     truths: list[int] = []
     metrics: RunMetrics | None = None
-    if no_truth is None:
+    travel: float | None = None
+    if ended.no_truth is None:
         truths = [_truth_of(t).to_node for t in traversals]
-        metrics = evaluate_run(
-            list(report.arrivals),
-            truths,
-            start_node,
-            list(report.map_edges),
-            report.open_nodes == 0,
-            report.estimates,
-            gvg,
-        )
+        metrics = _evaluate(slam_report, truths, start_node, gvg)
+        travel = float(sum(_true_length(t) for t in traversals))
     wall = time.perf_counter() - began
     logger.info(
         "%s after %d arrivals: %d map nodes, %d open, %.1f s",
-        extra.get("status", "complete"),
+        ended.status,
         len(traversals),
-        report.mapped_nodes,
-        report.open_nodes,
+        slam_report.mapped_nodes,
+        slam_report.open_nodes,
         wall,
     )
-    if no_truth is not None:
-        logger.info("not evaluated: %s", no_truth)
-    summary = _summary(report, metrics, gvg, traversals, config, wall, extra)
-    summary["ground_truth"] = no_truth is None
-    if no_truth is not None:
-        summary["ground_truth_note"] = no_truth
+    if ended.no_truth is not None:
+        logger.info("not evaluated: %s", ended.no_truth)
+    report = RunReport(
+        slam_report,
+        metrics,
+        travel,
+        setup,
+        ended.status,
+        ended.truncated_log,
+        config,
+        wall,
+        _versions(),
+        ended.no_truth,
+        slam,
+        grid,
+        gvg,
+        tuple(traversals),
+        tuple(truths),
+        out,
+    )
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        _write_outputs(slam, report, summary, metrics, traversals, grid, gvg, config, out)
-        _write_trajectories(slam, traversals, start_node, gvg, speed_m_s, out, metrics is not None)
-    return RunResult(summary, slam, metrics, truths, out, grid, gvg, traversals)
+        _write_outputs(report, out)
+        _write_trajectories(
+            slam, traversals, start_node, gvg, setup.robot.speed_m_s, out, metrics is not None
+        )
+    return report
 
 
-_TRUTH_FIGURES = (
-    "associations",
-    "success_rate",
-    "map_correct",
-    "first_error_association",
-    "clean_fraction",
-    "travel_length_m",
-    "node_ate_m",
-    "map_node_ate_m",
-)
-
-
-def _truth_figures(metrics: RunMetrics | None, traversals: list[Traversal]) -> dict[str, Any]:
-    """The summary's ground-truth figures; all ``None`` without ground truth."""
-    if metrics is None:
-        return dict.fromkeys(_TRUTH_FIGURES)
-    a = metrics.associations
-    return {
-        "associations": {
-            "correct": a.correct,
-            "false_match": a.false_match,
-            "missed_match": a.missed_match,
-            "ambiguous": a.ambiguous,
-        },
-        "success_rate": metrics.success_rate,
-        "map_correct": metrics.map_correct,
-        "first_error_association": metrics.first_error,
-        "clean_fraction": metrics.clean_fraction,
-        "travel_length_m": float(sum(_true_length(t) for t in traversals)),
-        "node_ate_m": metrics.node_ate_m,
-        "map_node_ate_m": metrics.map_node_ate_m,
-    }
-
-
-def _summary(
-    report: SLAMReport,
-    metrics: RunMetrics | None,
-    gvg: GVG,
-    traversals: list[Traversal],
-    config: SLAMConfig,
-    wall: float,
-    extra: dict[str, Any],
-) -> dict[str, Any]:
-    times = np.array(report.step_times_s) * 1000.0
-    truth = _truth_figures(metrics, traversals)
-    hyp = report.hypotheses
-    return {
-        "gvg_nodes": len(gvg),
-        "gvg_edges": len(gvg.edges),
-        "mapped_nodes": report.mapped_nodes,
-        "arrivals": len(traversals),
-        "associations": truth["associations"],
-        "success_rate": truth["success_rate"],
-        "map_correct": truth["map_correct"],
-        "first_error_association": truth["first_error_association"],
-        "clean_fraction": truth["clean_fraction"],
-        "travel_length_m": truth["travel_length_m"],
-        "odometric_travel_m": report.odometric_travel_m,
-        "max_open_nodes": report.max_open_nodes,
-        "open_nodes_after_new": list(report.open_after_new),
-        "node_ate_m": truth["node_ate_m"],
-        "map_node_ate_m": truth["map_node_ate_m"],
-        "wall_time_s": wall,
-        "step_time_ms": {
-            "median": float(np.median(times)) if len(times) else math.nan,
-            "p95": float(np.percentile(times, 95)) if len(times) else math.nan,
-        },
-        "rejected_closures": report.rejected_closures,
-        "new_place_test": {
-            "far_scan_tests": report.new_place.far_scan_tests,
-            "far_scan_passes": report.new_place.far_scan_passes,
-            "look_alike": report.new_place.look_alike,
-            "rejections": report.new_place.rejections,
-        },
-        "hypotheses": {
-            "max_alive": hyp.max_alive,
-            "forks": hyp.forks,
-            "commits": hyp.commits,
-            "pruned": dict(hyp.pruned),
-        },
-        "calibrations": [vars(c) for c in report.calibrations],
-        "calibration": _calibration_summary(report),
-        "odometry_model": {
-            "E_d": report.odometry.systematic.E_d,
-            "E_b": report.odometry.systematic.E_b,
-            "k_r": report.odometry.k_r,
-            "k_l": report.odometry.k_l,
-        },
-        "config": config.model_dump(mode="json"),
-        **extra,
-        "versions": _versions(),
-    }
+def _evaluate(report: SLAMReport, truths: list[int], start_node: int, gvg: GVG) -> RunMetrics:
+    return evaluate_run(
+        list(report.arrivals),
+        truths,
+        start_node,
+        list(report.map_edges),
+        report.open_nodes == 0,
+        report.estimates,
+        gvg,
+    )
 
 
 def _truth_of(t: Traversal) -> TraversalTruth:
     if t.truth is None:  # callers check a log's truth first (_missing_truth)
         raise LogError(f"traversal {t.step}: no ground truth record")
     return t.truth
-
-
-#: Drops listed one by one in ``summary.json`` (the counts cover all of them).
-_DROPS_LISTED = 20
-
-
-def _calibration_summary(report: SLAMReport) -> dict[str, Any]:
-    """Round trips the PC-method dropped and re-calibrations that failed, counted by reason,
-    with the first few messages (see :mod:`hsslam.slam.calibration`)."""
-    drops = report.calibration_drops
-    reasons: dict[str, int] = {}
-    for d in drops:
-        reasons[d.reason] = reasons.get(d.reason, 0) + 1
-    return {
-        "dropped_round_trips": sum(d.round_trip for d in drops),
-        "failed_calibrations": sum(not d.round_trip for d in drops),
-        "reasons": reasons,
-        "drops": [vars(d) for d in drops[:_DROPS_LISTED]],
-    }
 
 
 def _true_length(t: Traversal) -> float:
@@ -737,35 +627,32 @@ def _versions() -> dict[str, str]:
     }
 
 
-def _write_outputs(
-    slam: HSSLAM,
-    report: SLAMReport,
-    summary: dict[str, Any],
-    metrics: RunMetrics | None,
-    traversals: list[Traversal],
-    grid: OccupancyGrid,
-    gvg: GVG,
-    config: SLAMConfig,
-    out: Path,
-) -> None:
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
-    config.to_yaml(out / "config.yaml")
-    arrivals = list(report.arrivals[: len(traversals)])
-    truths = None if metrics is None else metrics.true_nodes_of_arrivals
+def _write_outputs(report: RunReport, out: Path) -> None:
+    """``summary.json``, ``config.yaml``, ``associations.csv``, ``graph.g2o`` and
+    ``map.png``."""
+    (out / "summary.json").write_text(report.summary_json())
+    report.config.to_yaml(out / "config.yaml")
+    arrivals = list(report.slam_report.arrivals[: report.arrivals])
+    truths = None if report.metrics is None else report.metrics.true_nodes_of_arrivals
     _write_associations(out / "associations.csv", arrivals, truths)
-    slam.graph.write_g2o(out / "graph.g2o")
+    report.slam.graph.write_g2o(out / "graph.g2o")
     from hsslam.plot import plot_run
 
-    first = traversals[0].truth if traversals else None
+    first = report.traversals[0].truth if report.traversals else None
     # Without truth the map frame is drawn from the world's start node, heading 0 (a guess).
-    start_node = summary.get("world", {}).get("piece", {}).get("start_node")
     start_pose = (
         first.start_pose
         if first is not None
-        else np.array([*gvg.node(gvg.node_ids[0] if start_node is None else start_node).xy, 0.0])
+        else np.array([*report.gvg.node(report.setup.piece.start_node).xy, 0.0])
     )
     plot_run(
-        grid, gvg, slam, np.asarray(start_pose), out / "map.png", summary=summary, metrics=metrics
+        report.grid,
+        report.gvg,
+        report.slam,
+        np.asarray(start_pose),
+        out / "map.png",
+        report=report,
+        metrics=report.metrics,
     )
 
 
@@ -824,22 +711,9 @@ def _write_associations(path: Path, arrivals: list[Arrival], truths: list[int] |
             )
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
 __all__ = [
     "HSSLAMError",
+    "RunReport",
     "RunResult",
     "WorldSpec",
     "build_world",

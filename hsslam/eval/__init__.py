@@ -1,4 +1,4 @@
-"""Evaluation against ground truth: metrics of a run (and, later, Monte Carlo sweeps)."""
+"""Evaluation against ground truth: metrics of a run, its frozen report, Monte Carlo sweeps."""
 
 from hsslam.eval.metrics import (
     Arrival,
@@ -9,6 +9,7 @@ from hsslam.eval.metrics import (
     map_equals_gvg,
     se2_alignment_rmse,
 )
+from hsslam.eval.report import RunReport, RunSetup, StepTimes
 from hsslam.eval.sweep import SweepResult, run_one, run_sweep
 from hsslam.eval.sweep_spec import RunSpec, SweepSpec
 from hsslam.eval.sweep_table import SweepError, SweepRecord, read_table
@@ -17,7 +18,10 @@ __all__ = [
     "Arrival",
     "AssociationCounts",
     "RunMetrics",
+    "RunReport",
+    "RunSetup",
     "RunSpec",
+    "StepTimes",
     "SweepError",
     "SweepRecord",
     "SweepResult",

@@ -41,7 +41,7 @@ from hsslam.eval.sweep_table import (
     TableAppender,
     canonical,
     read_table,
-    record_from_summary,
+    record_from_report,
     record_of_error,
     write_canonical,
 )
@@ -53,7 +53,7 @@ _IDENTITY = ("world", "config", "root_seed")
 
 
 def run_one(spec: RunSpec) -> SweepRecord:
-    """Run one spec (no files written) and flatten its summary; a world or config that the
+    """Run one spec (no files written) and flatten its report; a world or config that the
     run refuses (an :class:`HSSLAMError`) becomes a record with status ``error: ...``, since the
     same spec would fail the same way again."""
     from hsslam.pipeline import WorldSpec, run
@@ -79,7 +79,7 @@ def run_one(spec: RunSpec) -> SweepRecord:
         )
     except HSSLAMError as exc:
         return record_of_error(spec, exc)
-    return record_from_summary(spec, result.summary)
+    return record_from_report(spec, result)
 
 
 @dataclass(frozen=True)

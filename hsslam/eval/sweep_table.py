@@ -20,13 +20,16 @@ import io
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import TYPE_CHECKING, Any, get_type_hints
 
 from hsslam.errors import SweepError  # re-exported: its home is hsslam.errors
 from hsslam.eval.sweep_spec import RunSpec, sort_key
+
+if TYPE_CHECKING:
+    from hsslam.eval.report import RunReport
 
 
 @dataclass(frozen=True)
@@ -97,43 +100,46 @@ TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s", "step_time_median_ms", "step_t
 _TYPES = get_type_hints(SweepRecord)
 
 
-def record_from_summary(spec: RunSpec, summary: Mapping[str, Any]) -> SweepRecord:
-    """Flatten a :func:`hsslam.pipeline.run` summary into a record of ``spec``."""
-    a = summary["associations"]
-    model = summary.get("odometry_model", {})
-    steps = summary.get("step_time_ms", {})
-    place = summary.get("new_place_test", {})
+def record_from_report(spec: RunSpec, report: RunReport) -> SweepRecord:
+    """Flatten a :func:`hsslam.pipeline.run` report into a record of ``spec`` (a live run:
+    it has ground truth)."""
+    m, travel = report.metrics, report.travel_length_m
+    if m is None or travel is None:
+        raise SweepError(f"run {spec.key}: no ground truth ({report.ground_truth_note})")
+    s = report.slam_report
+    a = m.associations
+    steps = report.step_time_ms
     return SweepRecord(
         **_spec_fields(spec),
-        status=_one_line(str(summary.get("status", "complete"))),
-        gvg_nodes=int(summary["gvg_nodes"]),
-        gvg_edges=int(summary["gvg_edges"]),
-        mapped_nodes=int(summary["mapped_nodes"]),
-        arrivals=int(summary["arrivals"]),
-        correct=int(a["correct"]),
-        false_match=int(a["false_match"]),
-        missed_match=int(a["missed_match"]),
-        ambiguous=int(a["ambiguous"]),
-        success_rate=float(summary["success_rate"]),
-        map_correct=bool(summary["map_correct"]),
-        first_error=_int_or(summary.get("first_error_association"), -1),
-        clean_fraction=_float(summary.get("clean_fraction")),
-        travel_length_m=float(summary["travel_length_m"]),
-        odometric_travel_m=float(summary["odometric_travel_m"]),
-        max_open_nodes=int(summary["max_open_nodes"]),
-        node_ate_m=_float(summary.get("node_ate_m")),
-        rejected_closures=int(summary.get("rejected_closures", 0)),
-        far_scan_tests=int(place.get("far_scan_tests", 0)),
-        far_scan_passes=int(place.get("far_scan_passes", 0)),
-        new_place_rejections=int(place.get("rejections", 0)),
-        calibrations=len(summary.get("calibrations", [])),
-        est_E_d=_float(model.get("E_d")),
-        est_E_b=_float(model.get("E_b")),
-        open_nodes_after_new=json.dumps([int(v) for v in summary["open_nodes_after_new"]]),
-        versions=json.dumps(summary.get("versions", {}), sort_keys=True, separators=(",", ":")),
-        wall_time_s=_float(summary.get("wall_time_s")),
-        step_time_median_ms=_float(steps.get("median")),
-        step_time_p95_ms=_float(steps.get("p95")),
+        status=_one_line(report.status),
+        gvg_nodes=report.gvg_nodes,
+        gvg_edges=report.gvg_edges,
+        mapped_nodes=s.mapped_nodes,
+        arrivals=report.arrivals,
+        correct=a.correct,
+        false_match=a.false_match,
+        missed_match=a.missed_match,
+        ambiguous=a.ambiguous,
+        success_rate=float(m.success_rate),
+        map_correct=bool(m.map_correct),
+        first_error=_int_or(m.first_error, -1),
+        clean_fraction=_float(m.clean_fraction),
+        travel_length_m=float(travel),
+        odometric_travel_m=float(s.odometric_travel_m),
+        max_open_nodes=s.max_open_nodes,
+        node_ate_m=_float(m.node_ate_m),
+        rejected_closures=s.rejected_closures,
+        far_scan_tests=s.new_place.far_scan_tests,
+        far_scan_passes=s.new_place.far_scan_passes,
+        new_place_rejections=s.new_place.rejections,
+        calibrations=len(s.calibrations),
+        est_E_d=_float(s.odometry.systematic.E_d),
+        est_E_b=_float(s.odometry.systematic.E_b),
+        open_nodes_after_new=json.dumps([int(v) for v in s.open_after_new]),
+        versions=json.dumps(report.versions, sort_keys=True, separators=(",", ":")),
+        wall_time_s=_float(report.wall_time_s),
+        step_time_median_ms=_float(steps.median),
+        step_time_p95_ms=_float(steps.p95),
     )
 
 

@@ -41,6 +41,7 @@ from hsslam.world.grid import OccupancyGrid
 
 if TYPE_CHECKING:
     from hsslam.eval.metrics import RunMetrics
+    from hsslam.eval.report import RunReport
     from hsslam.slam import HSSLAM
 
 TRUE_COLOUR = "#9ecae1"
@@ -66,7 +67,7 @@ def plot_run(
     start_pose: np.ndarray,
     path: str | Path,
     *,
-    summary: dict[str, Any] | None = None,
+    report: RunReport | None = None,
     metrics: RunMetrics | None = None,
     n_sigma: float = 2.0,
     dpi: int = 150,
@@ -76,7 +77,8 @@ def plot_run(
     With ``metrics`` (the run's evaluation against ``gvg``) the estimates are fitted onto the
     truth and wrong map edges and wrong associations are marked; without it the estimates
     are drawn through the true start pose ``start_pose`` (world ``x, y, theta``; the SLAM's
-    map frame is the robot's start pose) and only the graphs are drawn.
+    map frame is the robot's start pose) and only the graphs are drawn. The title gives the
+    run's figures when its ``report`` is passed.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -90,7 +92,7 @@ def plot_run(
         fontsize=8,
         frameon=False,
     )
-    ax.set_title(_title(summary, n_sigma), fontsize=9)
+    ax.set_title(_title(report, n_sigma), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=dpi, bbox_inches="tight")
     return path
@@ -290,22 +292,22 @@ def _to_world(origin: gtsam.Pose2, pose: np.ndarray) -> np.ndarray:
     return np.array([p.x(), p.y(), p.theta()])
 
 
-def _title(summary: dict[str, Any] | None, n_sigma: float) -> str:
+def _title(report: RunReport | None, n_sigma: float) -> str:
     note = (
         f"ellipses: {n_sigma:g}-sigma position relative to the node each was reached from "
         "(the global heading's share left out)"
     )
-    if not summary:
+    if report is None:
         return f"HS-SLAM run\n{note}"
-    if summary.get("ground_truth") is False:
+    mapped = report.slam_report.mapped_nodes
+    m = report.metrics
+    if m is None:
         return (
-            f"HS-SLAM: {summary.get('mapped_nodes')} nodes mapped, no ground truth (map frame "
+            f"HS-SLAM: {mapped} nodes mapped, no ground truth (map frame "
             f"drawn from the start node, heading unknown)\n{note}"
         )
-    rate = summary.get("success_rate")
-    rate_text = f"{100 * rate:.1f} %" if isinstance(rate, float) else "n/a"
     return (
-        f"HS-SLAM: {summary.get('mapped_nodes')} of {summary.get('gvg_nodes')} nodes mapped, "
-        f"{rate_text} correct, map {'correct' if summary.get('map_correct') else 'WRONG'}\n"
+        f"HS-SLAM: {mapped} of {report.gvg_nodes} nodes mapped, "
+        f"{100 * m.success_rate:.1f} % correct, map {'correct' if m.map_correct else 'WRONG'}\n"
         f"{note}"
     )
