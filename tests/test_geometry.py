@@ -43,3 +43,23 @@ def test_a_second_path_shrinks_the_relative_covariance() -> None:
 def test_relative_covariance_refuses_a_bad_joint() -> None:
     with pytest.raises(AssociationError, match=r"joint: expected a finite 6x6 covariance"):
         relative_covariance(gtsam.Pose2(), gtsam.Pose2(), np.eye(3))
+
+
+def test_node_measurement_is_relative_measurement_of_the_local_covariance() -> None:
+    """relative_measurement (a record's additive covariance) is node_measurement after the
+    one conversion, to the bit; the frontend's kept round trip moves a local covariance by
+    rounding only."""
+    from hsslam.geometry import additive_to_local, node_measurement, relative_measurement
+    from hsslam.slam.frontend import _through_additive
+
+    odo = np.array([40.0, 12.0, 2.0])
+    additive = np.array([[0.9, 0.2, 0.01], [0.2, 0.4, -0.02], [0.01, -0.02, 0.003]])
+    args = (0.6, -2.4, 1e-4, 2e-4)
+    z1, r1 = relative_measurement(odo, additive, *args)
+    z2, r2 = node_measurement(odo, additive_to_local(additive, odo[2]), *args)
+    assert z1.equals(z2, 0.0) and np.array_equal(r1, r2)
+    local = additive_to_local(additive, odo[2])
+    again = _through_additive(local, odo[2])
+    np.testing.assert_allclose(again, local, rtol=1e-14, atol=1e-17)
+    with pytest.raises(AssociationError, match="cov_local: expected a finite 3x3"):
+        node_measurement(odo, np.eye(2), *args)
