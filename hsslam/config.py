@@ -162,6 +162,15 @@ class AssociationConfig(_Section):
         passed the odometry and failed the scan test with ``p_scan`` above this fraction of
         ``gamma_s`` is still an interpretation, scored down by ``log(p_scan / gamma_s)``
         (1 turns this off; :meth:`hsslam.slam.association.Association.interpretations`).
+    scan_failure_floor
+        Multi-hypothesis, where places look alike (``f`` above 0): a match that passed the
+        odometry and failed the scan test by more than the near-miss margin is still an
+        interpretation, and a known move whose scan fails is scored the same way, at the
+        likelihood ratio of a clear failure, ``log(gamma_s / (1 - f))`` (the same place fails
+        the test with probability ``gamma_s``, another place with ``1 - f``). Off by default:
+        on warehouse032 every traced failure was a true revisit whose scan failed (p = 2e-10,
+        p = 0), but it adds interpretations everywhere and has not been measured on the
+        identical-block sweep.
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
@@ -196,6 +205,7 @@ class AssociationConfig(_Section):
     # [1, 1000]: each hypothesis holds a pose graph of its own.
     max_hypotheses: int = Field(16, ge=1, le=1000)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
+    scan_failure_floor: bool = False
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
     # false says plainly.

@@ -287,6 +287,35 @@ def test_a_known_move_among_several_hypotheses_scores_odometry_and_scan():
     assert moved.score == pytest.approx(want, abs=1e-6)
 
 
+def test_with_the_failure_floor_a_clearly_failed_scan_is_still_an_interpretation():
+    """``scan_failure_floor``: a match whose scan failed outright (p = 0) is scored at the
+    ratio of a clear failure, ``log(gamma_s / (1 - f))``, as is a known move whose scan fails;
+    without it the match is no interpretation."""
+    from hsslam.associate import Decision, NodeSignature
+    from hsslam.associate.records import Hypothesis
+
+    failed = Hypothesis(1, Alignment(0.0, (0, 1, 2), 0.0), 1.0, 0.6, 0.0, -5.0)
+    decision = Decision("new", None, scan_missed=(failed,))
+    for floor in (False, True):
+        parts = Parts(SLAMConfig(multi_hypothesis=True, scan_failure_floor=floor))
+        parts.association.new_place.record([True] * 30 + [False] * 70)
+        f = parts.association.new_place.look_alike
+        h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
+        out, _ = parts.association.interpretations(h, decision)
+        scores = {i.node: i.log_likelihood for i in out}
+        gamma_s = parts.config.association.gamma_s
+        if floor:
+            assert scores[1] == pytest.approx(-5.0 + math.log(gamma_s / (1 - f)), rel=1e-12)
+        else:
+            assert 1 not in scores
+        other = Scan(np.full(16, 8.0), -math.pi, 2 * math.pi / 16, 10.0)
+        unlike = NodeSignature(np.array(ANGLES_B), "meet", other)
+        known = parts.association.known_scan(obs(ANGLES_B, 0), unlike, 0.0)
+        near = -math.log(f) + math.log(parts.config.association.scan_near_miss)
+        want = math.log(gamma_s / (1 - f)) if floor else near
+        assert known == pytest.approx(want, rel=1e-12)
+
+
 # --- HypothesisTracker: forks, a topology drop, a commit; ratio and bound --------------------
 
 

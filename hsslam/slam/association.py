@@ -242,7 +242,11 @@ class Association:
         score = -math.log(f)
         if p > cfg.gamma_s:
             return score
-        return score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
+        near = score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
+        if not cfg.scan_failure_floor:
+            return near
+        near = score + math.log(p / cfg.gamma_s) if p > 0.0 else -math.inf
+        return max(near, _clear_failure(cfg.gamma_s, f))
 
     def _near_misses(self, decision: Decision) -> list[Interpretation]:
         """Matches that passed the odometry and narrowly failed the scan test
@@ -256,8 +260,22 @@ class Association:
         match at d2 = 3.0 with p_scan = 7.6e-4). Where scans tell places apart (``f = 0``)
         nothing changes."""
         cfg = self.cfg
-        if cfg.scan_near_miss >= 1.0 or self.new_place.look_alike <= 0.0:
+        f = self.new_place.look_alike
+        if f <= 0.0 or (cfg.scan_near_miss >= 1.0 and not cfg.scan_failure_floor):
             return []
+        if cfg.scan_failure_floor:
+            # Scored after the match's -log f is added (interpretations): the floor is then
+            # the clear failure's log(gamma_s / (1 - f)).
+            floor = _clear_failure(cfg.gamma_s, f) + math.log(f)
+            return [
+                Interpretation(
+                    m.node,
+                    m.alignment,
+                    _finite(m.log_likelihood)
+                    + max(math.log(m.p_scan / cfg.gamma_s) if m.p_scan > 0 else -math.inf, floor),
+                )
+                for m in decision.scan_missed
+            ]
         floor = cfg.scan_near_miss * cfg.gamma_s
         return [
             Interpretation(
@@ -284,6 +302,13 @@ def _spacing(h: MapHypothesis) -> float | None:
     """The median known edge length (metres), or None without edges."""
     lengths = [e.length for e in h.belief.edges()]
     return float(np.median(lengths)) if lengths else None
+
+
+def _clear_failure(gamma_s: float, f: float) -> float:
+    """``log(gamma_s / (1 - f))``: how much likelier a clear scan failure is for the same
+    place (probability ``gamma_s``) than for another (``1 - f``); ``-inf`` at ``gamma_s`` 0
+    (no scan fails then)."""
+    return math.log(gamma_s) - math.log1p(-f) if gamma_s > 0.0 else -math.inf
 
 
 def _finite(value: float) -> float:
