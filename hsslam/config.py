@@ -156,7 +156,9 @@ class AssociationConfig(_Section):
         identical-block world the 5 seeds (of 40, u = 0.02-0.2) that failed with 8 all failed
         the same way, the true hypothesis crowded out by 8 wrong ones within 9 nats after one
         unlikely arrival (a true revisit at d2 = 22.8, a closure of a long loop 7 nats below a
-        new place); with 16 all 5 map right, at 1.4-2x the CPU of 8 there.
+        new place); with 16 all 5 map right, at 1.4-2x the CPU of 8 there. (warehouse032,
+        seeds 0-2 at u = 0.02-0.2: 7 of 12 with 16, 10 of 12 with 8; those failures are true
+        revisits the true hypothesis misses itself, see ``scan_failure_floor``.)
     scan_near_miss
         Multi-hypothesis: where places look alike (a look-alike rate above 0), a match that
         passed the odometry and failed the scan test with ``p_scan`` above this fraction of
@@ -167,10 +169,11 @@ class AssociationConfig(_Section):
         odometry and failed the scan test by more than the near-miss margin is still an
         interpretation, and a known move whose scan fails is scored the same way, at the
         likelihood ratio of a clear failure, ``log(gamma_s / (1 - f))`` (the same place fails
-        the test with probability ``gamma_s``, another place with ``1 - f``). Off by default:
-        on warehouse032 every traced failure was a true revisit whose scan failed (p = 2e-10,
-        p = 0), but it adds interpretations everywhere and has not been measured on the
-        identical-block sweep.
+        the test with probability ``gamma_s``, another place with ``1 - f``). On warehouse032
+        every traced failure was a true revisit whose scan failed (p = 2e-10, p = 0); with it
+        11 of 12 runs (seeds 0-2, u = 0.02-0.2) map right, without it 7. Off by default: it
+        adds interpretations everywhere and the identical-block sweep has not been run with it
+        (2 runs at u = 0.2: as without).
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
