@@ -221,7 +221,8 @@ class Association:
         hypothesis says is the mapped node with ``signature`` (a known move), as a match
         scores it: ``-log f`` when the scan passes the test at the known alignment's
         ``heading``, and ``log(p_scan / gamma_s)`` less where it fails (down to the near-miss
-        floor). 0 where scans are unique (``f = 0``) or the scan test is off.
+        floor, or with ``scan_failure_floor`` to a clear failure's ``log(gamma_s / (1 -
+        f))``). 0 where scans are unique (``f = 0``) or the scan test is off.
 
         Why. Every arrival at a mapped place, a match or a known move alike, repeats that
         place's scan, which a new place would pass only with probability ``f``. Scored on the
@@ -242,11 +243,10 @@ class Association:
         score = -math.log(f)
         if p > cfg.gamma_s:
             return score
-        near = score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
-        if not cfg.scan_failure_floor:
-            return near
-        near = score + math.log(p / cfg.gamma_s) if p > 0.0 else -math.inf
-        return max(near, _clear_failure(cfg.gamma_s, f))
+        if cfg.scan_failure_floor:
+            near = score + math.log(p / cfg.gamma_s) if p > 0.0 else -math.inf
+            return max(near, _clear_failure(cfg.gamma_s, f))
+        return score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
 
     def _near_misses(self, decision: Decision) -> list[Interpretation]:
         """Matches that passed the odometry and narrowly failed the scan test
