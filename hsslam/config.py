@@ -172,8 +172,8 @@ class AssociationConfig(_Section):
         the test with probability ``gamma_s``, another place with ``1 - f``). On warehouse032
         every traced failure was a true revisit whose scan failed (p = 2e-10, p = 0); with it
         11 of 12 runs (seeds 0-2, u = 0.02-0.2) map right, without it 7. Off by default: it
-        adds interpretations everywhere and the identical-block sweep has not been run with it
-        (2 runs at u = 0.2: as without).
+        adds interpretations everywhere, and of the identical-block sweep only u = 0.2 has been
+        run with it (9 of 10, the same seed failing as without).
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
