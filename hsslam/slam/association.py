@@ -74,9 +74,11 @@ class Association:
         self.angle_tol = config.resolved_angle_tolerance(frontend.angle_sigma)
         self.new_place = new_place
         self._scans = ScanCache()
-        # Each hypothesis' place density for the current arrival (its map does not change
-        # between MLDA and the interpretations), keyed by identity and holding the hypothesis.
+        # Each hypothesis' known edge lengths, place density and vacancy for the current
+        # arrival (its map does not change between MLDA and the interpretations), keyed by
+        # identity and holding the hypothesis.
         self._arrival: object | None = None
+        self._lengths: dict[int, tuple[MapHypothesis, list[float]]] = {}
         self._densities: dict[int, tuple[MapHypothesis, float | None]] = {}
         self._vacancies: dict[int, tuple[MapHypothesis, float]] = {}
 
@@ -93,7 +95,8 @@ class Association:
         nothing)."""
         cfg = self.cfg
         if t.arrival is not self._arrival:
-            self._arrival, self._densities, self._vacancies = t.arrival, {}, {}
+            self._arrival, self._lengths = t.arrival, {}
+            self._densities, self._vacancies = {}, {}
         dof = cfg.innovation_dof if cfg.multi_hypothesis and cfg.innovation_dof else math.inf
         test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree, dof)
         if cfg.multi_hypothesis and cfg.new_place_prior == "edges":
@@ -140,7 +143,7 @@ class Association:
         """``log P(no mapped place where the arrival is)`` in ``h``
         (:func:`~hsslam.associate.novelty.log_vacancy`): two places closer than half the
         10th-percentile edge are one; nodes within that plus the median edge are asked."""
-        lengths = [e.length for e in h.belief.edges()]
+        lengths = self._edge_lengths(h)
         if len(lengths) < 5:
             return 0.0
         radius = 0.5 * float(np.percentile(lengths, 10))
@@ -148,13 +151,27 @@ class Association:
         reach = radius + float(np.median(lengths))
         return log_vacancy(h.graph, test.depart_node, z, r, radius, reach)
 
+    def _edge_lengths(self, h: MapHypothesis) -> list[float]:
+        """The hypothesis' known edge lengths (metres), listed once per arrival."""
+        hit = self._lengths.get(id(h))
+        if hit is not None and hit[0] is h:
+            return hit[1]
+        lengths = [e.length for e in h.belief.edges()]
+        self._lengths[id(h)] = (h, lengths)
+        return lengths
+
+    def _spacing(self, h: MapHypothesis) -> float | None:
+        """The median known edge length (metres), or None without edges."""
+        lengths = self._edge_lengths(h)
+        return float(np.median(lengths)) if lengths else None
+
     def _density(self, h: MapHypothesis) -> float | None:
         """Places per m^2 per radian from the hypothesis' map (None while it is too small
         for a hull, or has no edge); computed once per hypothesis and arrival."""
         hit = self._densities.get(id(h))
         if hit is not None and hit[0] is h:
             return hit[1]
-        spacing = _spacing(h)
+        spacing = self._spacing(h)
         density = None if spacing is None else place_density(h.graph.estimates()[:, :2], spacing)
         self._densities[id(h)] = (h, density)
         return density
@@ -293,15 +310,9 @@ class Association:
         is too small for a hull)."""
         density = self._density(h)
         if density is None:
-            spacing = _spacing(h) or 1.0
+            spacing = self._spacing(h) or 1.0
             density = 1.0 / (spacing * spacing * 2.0 * math.pi)
         return math.log(density)
-
-
-def _spacing(h: MapHypothesis) -> float | None:
-    """The median known edge length (metres), or None without edges."""
-    lengths = [e.length for e in h.belief.edges()]
-    return float(np.median(lengths)) if lengths else None
 
 
 def _clear_failure(gamma_s: float, f: float) -> float:
