@@ -159,6 +159,13 @@ class AssociationConfig(_Section):
         new place); with 16 all 5 map right, at 1.4-2x the CPU of 8 there. (warehouse032,
         seeds 0-2 at u = 0.02-0.2: 7 of 12 with 16, 10 of 12 with 8; those failures are true
         revisits the true hypothesis misses itself, see ``scan_failure_floor``.)
+    revival_pool
+        Multi-hypothesis: how many pruned hypotheses (by the ratio, the bound or a flag) are
+        kept, latest first, to be revived when every live hypothesis is contradicted by an
+        arrival: those pruned last are replayed through the traversals since, and if none of
+        them survives, those pruned before them (:mod:`hsslam.slam.tracker`). A contradiction
+        proves the live set wrong, so the interpretation must be among those dropped; without
+        the pool such a run ends ``diverged``. 0 turns it off.
     scan_near_miss
         Multi-hypothesis: where places look alike (a look-alike rate above 0), a match that
         passed the odometry and failed the scan test with ``p_scan`` above this fraction of
@@ -207,6 +214,8 @@ class AssociationConfig(_Section):
     hypothesis_ratio: float = Field(1e6, gt=1.0, le=1e300)
     # [1, 1000]: each hypothesis holds a pose graph of its own.
     max_hypotheses: int = Field(16, ge=1, le=1000)
+    # [0, 10 000]: each pruned hypothesis kept holds its pose graph.
+    revival_pool: int = Field(64, ge=0, le=10_000)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = False
     defer_ambiguous: bool = True

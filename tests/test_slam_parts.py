@@ -29,6 +29,7 @@ from hsslam.slam import MapHypothesis, Visit
 from hsslam.slam.association import Association
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.mapping import MapBackEnd
+from hsslam.slam.records import SLAMError
 from hsslam.slam.stepper import HypothesisStepper, _Move
 from hsslam.slam.tracker import HypothesisTracker
 
@@ -393,6 +394,98 @@ def test_flagged_hypotheses_go_first_and_a_lone_survivor_is_committed():
     tracker, pruned = _tracked([(1.0, "chi2"), (2.0, "planarity")])
     assert [h.flag for h in tracker.alive] == ["planarity", "chi2"]
     assert sum(pruned.values()) == 0
+
+
+class _Story:
+    """A stepper that follows a script: ``(label, move) -> [(child label, score added)]``,
+    ``[]`` a contradiction (labels ride on the hypotheses as an attribute)."""
+
+    def __init__(self, script: dict[tuple[str, int], list[tuple[str, float]]]) -> None:
+        self.script = script
+        self.pruned: Counter[str] = Counter()
+        self.forks = 0
+        self.last_contradiction = "scripted"
+        self.move = 0
+
+    def advance(self, h, t, odo, cov, *, several, record, log_edge=None):
+        out = []
+        for label, delta in self.script[(h.label, t.step)]:
+            c = h.fork()
+            c.label, c.score = label, h.score + delta
+            out.append(c)
+        if not out:
+            self.pruned["topology"] += 1
+        return out
+
+
+def _story(script, moves: int, **config) -> HypothesisTracker:
+    first = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
+    first.label = "root"
+    tracker = HypothesisTracker(SLAMConfig(**config), _Story(script), first)
+    for k in range(moves):
+        tracker.step(traversal(k, 0, obs(ANGLES_B, 0)), np.zeros(3), ODO_COV)
+    return tracker
+
+
+def test_a_contradiction_of_every_live_hypothesis_revives_the_latest_pruned_and_replays():
+    """Move 0 forks A, B, C; A is 20 nats behind and the ratio (13.8 nats) prunes it. Move 1
+    forks B into B1 and D (30 behind: pruned). Move 2 contradicts B1, C1 and (on replay) D: the
+    latest pruned, D, fails, and A, pruned before it, is replayed through moves 1 and 2."""
+    script = {
+        ("root", 0): [("A", -20.0), ("B", 0.0), ("C", -1.0)],
+        ("B", 1): [("B1", 0.0), ("D", -30.0)],
+        ("C", 1): [("C1", 0.0)],
+        ("B1", 2): [],
+        ("C1", 2): [],
+        ("D", 2): [],
+        ("A", 1): [("A1", -2.0)],
+        ("A1", 2): [("A2", -1.0)],
+    }
+    tracker = _story(script, 3)
+    (h,) = tracker.alive
+    assert h.label == "A2" and h.score == 0.0  # the lone survivor is committed
+    stats = tracker.stats()
+    assert stats.revivals == 1
+    assert stats.pruned["ratio"] == 2 and stats.pruned["topology"] == 3
+    assert not tracker._pool  # both groups were used up
+
+
+def test_revived_scores_stay_comparable_across_a_commit():
+    """A and B are pruned together at move 0 (A 1 nat ahead of B); move 1 commits C (its
+    score goes to the offset), move 2 contradicts it. On revival A and B are both alive again,
+    replayed through moves 1 and 2, and keep their order and their 1-nat gap."""
+    script = {
+        ("root", 0): [("C", 0.0), ("A", -15.0), ("B", -16.0)],
+        ("C", 1): [("C1", -3.0)],
+        ("C1", 2): [],
+        ("A", 1): [("A1", 0.0)],
+        ("B", 1): [("B1", 0.0)],
+        ("A1", 2): [("A2", 0.0)],
+        ("B1", 2): [("B2", 0.0)],
+    }
+    tracker = _story(script, 3)
+    assert [h.label for h in tracker.alive] == ["A2", "B2"]
+    a, b = tracker.alive
+    assert a.score - b.score == pytest.approx(1.0)
+    assert a.score == pytest.approx(-15.0 - (-3.0))  # against C1's committed score
+
+
+@pytest.mark.parametrize("pool", [0, 64])
+def test_a_run_ends_when_no_pruned_hypothesis_survives(pool):
+    script = {
+        ("root", 0): [("A", 0.0), ("B", -20.0)],
+        ("A", 1): [],
+        ("B", 1): [],
+    }
+    with pytest.raises(SLAMError, match="traversal 1: every map hypothesis was contradicted"):
+        _story(script, 2, revival_pool=pool)
+
+
+def test_the_pool_keeps_only_the_moves_a_replay_needs():
+    script = {("root", 0): [("A", 0.0)]}
+    script.update({("A", k): [("A", 0.0)] for k in range(1, 6)})
+    tracker = _story(script, 6)
+    assert not tracker._pool and not tracker._moves and tracker._first_move == 6
 
 
 # --- End to end -----------------------------------------------------------------------------

@@ -209,6 +209,7 @@ class RunReport:
                 "forks": r.hypotheses.forks,
                 "commits": r.hypotheses.commits,
                 "pruned": dict(r.hypotheses.pruned),
+                "revivals": r.hypotheses.revivals,
             },
             "calibrations": [dict(vars(c)) for c in r.calibrations],
             "calibration": self._calibration_summary(),

@@ -129,6 +129,10 @@ class HSSLAM:
         edge = edge_frame(odo, float(self._departure.edge_angles[traversal.slot]))
         log_edge = None if self.edge_prior is None else self.edge_prior.log_density(edge, cov)
         self.hypotheses.step(traversal, odo, cov, log_edge)
+        if self.hypotheses.revived and self.calibration.calibrations:
+            # Revived hypotheses were pruned under an older odometry model, perhaps.
+            for h in self.hypotheses.alive:
+                self.backend.reintegrate(h, self.odometry)
         if self.edge_prior is not None:
             self.edge_prior.record(edge)
         self._departure = traversal.arrival

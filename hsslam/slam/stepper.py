@@ -4,7 +4,8 @@ Through a **known** edge the arrival node is known: the observation is aligned w
 entry slot fixes the cyclic shift) and an odometry factor is added. While several hypotheses
 are alive the move is also evidence: its odometry innovation's log density joins the score,
 an innovation outside the gate flags the hypothesis (``chi2``), and an arrival that cannot be
-the predicted node (another degree or type) contradicts it (``topology``: it is dropped).
+the predicted node (another degree or type) contradicts it (``topology``: it is dropped; with
+the multi rule a lone hypothesis too, and the tracker revives a pruned one or ends the run).
 
 Through an **unexplored** edge MLDA tests the open nodes (:mod:`hsslam.slam.association`).
 With the single rule one outcome is applied: a match is a loop closure (undone when the
@@ -64,6 +65,8 @@ class HypothesisStepper:
         self.backend = backend
         self.pruned: Counter[str] = Counter()
         self.forks = 0
+        #: Why the latest contradicted hypothesis was dropped (for the tracker's error).
+        self.last_contradiction = ""
 
     def advance(
         self,
@@ -108,13 +111,16 @@ class HypothesisStepper:
         node, entry = known
         alignment = self.frontend.known_alignment(t.arrival, h.signatures[node], entry)
         if alignment is None:
-            if several:
-                self.pruned["topology"] += 1
-                return []
-            raise SLAMError(
-                f"traversal {t.step}: arrival at known node {node} (degree "
-                f"{h.signatures[node].degree}) shows degree {t.arrival.degree}"
+            why = (
+                f"arrival at known node {node} (degree {h.signatures[node].degree}) shows "
+                f"degree {t.arrival.degree}"
             )
+            if several or self.config.association.multi_hypothesis:
+                # The tracker revives a pruned hypothesis, or ends the run with ``why``.
+                self.pruned["topology"] += 1
+                self.last_contradiction = why
+                return []
+            raise SLAMError(f"traversal {t.step}: {why}")
         arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
         if several:
             test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)

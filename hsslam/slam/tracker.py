@@ -15,11 +15,21 @@ hypothesis is left after several were alive, the data association is **committed
 goes back to 0. The exploration plans on the best hypothesis; when the best is no longer a
 descendant of the previous best, its strategy forgets its plan (it was made for a map the
 robot did not follow).
+
+Revival. Pruning by the ratio, the bound or a flag is a bet, not a proof; a contradiction is a
+proof. The last ``revival_pool`` pruned hypotheses are kept with the traversals driven since
+(latest first). When an arrival contradicts every live hypothesis, the set pruned last is
+revived and replayed through those traversals (ranked and pruned as at every step, but what the
+replay prunes is not kept again); if none of it survives to the present, the set pruned before
+it is tried, and so on back. Only when the pool is exhausted does the run end. Scores stay
+comparable across commits: a commit's reset is added to an offset that the pool's scores are
+kept against.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +51,28 @@ class HypothesisStats:
     forks: int
     commits: int
     pruned: dict[str, int] = field(default_factory=dict)
+    #: Times every live hypothesis was contradicted and pruned ones were revived.
+    revivals: int = 0
+
+
+@dataclass(frozen=True)
+class _Move:
+    """A traversal as :meth:`HypothesisTracker.step` took it, for replays."""
+
+    t: Traversal
+    odo: np.ndarray
+    cov: np.ndarray
+    log_edge: float | None
+
+
+@dataclass(frozen=True)
+class _Grave:
+    """A pruned hypothesis: the move (index) whose step pruned it, and its score against
+    the tracker's offset (comparable across commits)."""
+
+    move: int
+    hypothesis: MapHypothesis
+    score: float
 
 
 class HypothesisTracker:
@@ -53,6 +85,15 @@ class HypothesisTracker:
         self.alive = [first]
         self.max_alive = 1
         self.commits = 0
+        self.revivals = 0
+        #: Whether the latest step revived pruned hypotheses (their factors then need the
+        #: current odometry model: the facade re-integrates them).
+        self.revived = False
+        self._pool: deque[_Grave] = deque(maxlen=config.association.revival_pool or None)
+        self._keep_pool = config.association.revival_pool > 0
+        self._moves: list[_Move] = []  # the moves since the oldest grave's
+        self._first_move = 0  # index of self._moves[0]
+        self._offset = 0.0  # the scores taken out by commits
 
     @property
     def best(self) -> MapHypothesis:
@@ -63,47 +104,122 @@ class HypothesisTracker:
         self, t: Traversal, odo: np.ndarray, cov: np.ndarray, log_edge: float | None = None
     ) -> None:
         """Advance every hypothesis by ``t`` (``log_edge``: the edge prior's density of its
-        odometry, for new places), then rank and prune."""
+        odometry, for new places), then rank and prune; revive pruned ones when every live
+        hypothesis is contradicted."""
+        move = self._first_move + len(self._moves)
+        m = _Move(t, odo, cov, log_edge)
+        if self._keep_pool:
+            self._moves.append(m)
         several = len(self.alive) > 1
-        children: list[tuple[MapHypothesis, int]] = []
-        for rank, h in enumerate(self.alive):
-            h.flag = None
-            kids = self.stepper.advance(
-                h, t, odo, cov, several=several, record=rank == 0, log_edge=log_edge
-            )
-            children.extend((child, rank) for child in kids)
+        children = self._advance(self.alive, m, several, record=True)
+        self.revived = False
         if not children:
-            raise SLAMError(
-                f"traversal {t.step}: every map hypothesis was contradicted by this arrival"
-            )
-        children.sort(key=lambda c: -c[0].score)
-        kept = self._prune(children)
+            children = self._revive(move)
+            if not children:
+                raise SLAMError(
+                    f"traversal {t.step}: every map hypothesis was contradicted by this arrival"
+                    + (f" ({self.stepper.last_contradiction})" if not several else "")
+                )
+            self.revived = True
+            self.revivals += 1
+            kept = children
+        else:
+            children.sort(key=lambda c: -c[0].score)
+            kept = self._prune(children, bury=move)
         if kept[0][1] != 0:
             kept[0][0].strategy.reset()
         self.alive = [h for h, _ in kept]
         self.max_alive = max(self.max_alive, len(self.alive))
         if len(self.alive) == 1:
             self.commits += int(several or len(children) > 1)
+            self._offset += self.alive[0].score
             self.alive[0].score = 0.0
+        self._forget()
 
-    def _prune(self, ranked: list[tuple[MapHypothesis, int]]) -> list[tuple[MapHypothesis, int]]:
+    def _advance(
+        self, alive: list[MapHypothesis], m: _Move, several: bool, *, record: bool
+    ) -> list[tuple[MapHypothesis, int]]:
+        """The children of ``alive`` by move ``m``, each with its parent's rank."""
+        children: list[tuple[MapHypothesis, int]] = []
+        for rank, h in enumerate(alive):
+            h.flag = None
+            kids = self.stepper.advance(
+                h,
+                m.t,
+                m.odo,
+                m.cov,
+                several=several,
+                record=record and rank == 0,
+                log_edge=m.log_edge,
+            )
+            children.extend((child, rank) for child in kids)
+        return children
+
+    def _revive(self, move: int) -> list[tuple[MapHypothesis, int]]:
+        """Pruned hypotheses replayed up to ``move`` (inclusive), latest pruned first; empty
+        when none survives."""
+        while self._pool:
+            start = self._pool[-1].move
+            group: list[_Grave] = []
+            while self._pool and self._pool[-1].move == start:
+                group.append(self._pool.pop())
+            for g in group:
+                g.hypothesis.score = g.score - self._offset
+            alive = sorted((g.hypothesis for g in group), key=lambda h: -h.score)
+            kept: list[tuple[MapHypothesis, int]] = [(h, 0) for h in alive]
+            for k in range(start + 1, move + 1):
+                m = self._moves[k - self._first_move]
+                children = self._advance([h for h, _ in kept], m, len(kept) > 1, record=False)
+                if not children:
+                    kept = []
+                    break
+                children.sort(key=lambda c: -c[0].score)
+                kept = self._prune(children, bury=None)
+            if kept:
+                return [(h, 1) for h, _ in kept]  # rank 1: the best's plan is forgotten
+        return []
+
+    def _prune(
+        self, ranked: list[tuple[MapHypothesis, int]], *, bury: int | None
+    ) -> list[tuple[MapHypothesis, int]]:
+        """Flags, ratio, bound (see the module docstring); what is dropped goes to the pool
+        as pruned by move ``bury`` (``None``: not kept)."""
         pruned = self.stepper.pruned
+        dropped: list[MapHypothesis] = []
         clean = [c for c in ranked if c[0].flag is None]
         if clean and len(clean) < len(ranked):
             for h, _ in ranked:
                 if h.flag is not None:
                     pruned[h.flag] += 1
+                    dropped.append(h)
             ranked = clean
         floor = ranked[0][0].score - self.log_ratio
         kept = [c for c in ranked if c[0].score >= floor]
+        dropped.extend(h for h, _ in ranked if h.score < floor)
         pruned["ratio"] += len(ranked) - len(kept)
         pruned["bound"] += max(0, len(kept) - self.bound)
+        dropped.extend(h for h, _ in kept[self.bound :])
+        if bury is not None and self._keep_pool:
+            # Worst first, so that the pool's bound drops the least likely of a step.
+            dropped.sort(key=lambda h: h.score)
+            self._pool.extend(_Grave(bury, h, h.score + self._offset) for h in dropped)
         return kept[: self.bound]
+
+    def _forget(self) -> None:
+        """Drop the moves no pooled hypothesis needs for a replay."""
+        if not self._keep_pool:
+            return
+        oldest = self._pool[0].move + 1 if self._pool else self._first_move + len(self._moves)
+        if oldest > self._first_move:
+            del self._moves[: oldest - self._first_move]
+            self._first_move = oldest
 
     def stats(self) -> HypothesisStats:
         """The counts so far."""
         pruned = {k: int(self.stepper.pruned.get(k, 0)) for k in PRUNE_REASONS}
-        return HypothesisStats(self.max_alive, self.stepper.forks, self.commits, pruned)
+        return HypothesisStats(
+            self.max_alive, self.stepper.forks, self.commits, pruned, self.revivals
+        )
 
 
 __all__ = ["PRUNE_REASONS", "HypothesisStats", "HypothesisTracker"]
