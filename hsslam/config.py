@@ -32,6 +32,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from hsslam.errors import ConfigError
+from hsslam.safeio import load_yaml
 
 
 class Strategy(StrEnum):
@@ -367,15 +368,11 @@ class SLAMConfig(BaseModel):
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> SLAMConfig:
-        """Load from a YAML file (safe loader); unknown keys and bad values raise
+        """Load from a YAML file (:func:`hsslam.safeio.load_yaml`: a regular UTF-8 file,
+        no aliases, YAML 1.2 numbers); unknown keys and bad values raise
         :class:`ConfigError` naming the file, the field and the value."""
         path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"{path}: config file not found")
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        data = load_yaml(path, ConfigError, "config file") or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
         return cls.from_dict(data, source=str(path))

@@ -4,8 +4,8 @@ Layers, bottom to top; a module may import its own unit, any lower layer, and wi
 only what the rules below allow:
 
 0. **bottom**: ``hsslam`` (the package itself, kept import-light), ``hsslam.errors``,
-   ``hsslam.records``, ``hsslam.geometry``, ``hsslam.config``, ``hsslam.robot.records``. They
-   import only one another.
+   ``hsslam.records``, ``hsslam.geometry``, ``hsslam.config``, ``hsslam.safeio``,
+   ``hsslam.robot.records``. They import only one another.
 1. **core**: ``world``, ``gvg``, ``robot``, ``odometry`` (the SLAM's odometry model: it
    re-integrates encoders with the robot's kinematics), ``calibrate``, ``backend``,
    ``associate``, ``explore``, ``logs`` (it serialises the bottom-layer robot records). Among
@@ -47,6 +47,7 @@ BOTTOM = frozenset(
         "hsslam.records",
         "hsslam.geometry",
         "hsslam.config",
+        "hsslam.safeio",
         "hsslam.robot.records",
     }
 )
