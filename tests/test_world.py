@@ -136,7 +136,7 @@ GOOD = "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\noccupied_t
     ("text", "match"),
     [
         (GOOD.replace("resolution: 0.05\n", ""), "missing field 'resolution'"),
-        (GOOD.replace("0.05", "-0.05"), "field 'resolution' must be positive, got -0.05"),
+        (GOOD.replace("0.05", "-0.05"), r"field 'resolution': -0.05: must be in \[0.0001, 10000\]"),
         (GOOD.replace("0.05", ".nan"), "field 'resolution' must be finite"),
         (GOOD.replace("0.05", "abc"), "field 'resolution' must be a number, got 'abc'"),
         (GOOD.replace("[0, 0, 0]", "[0, 0]"), "field 'origin'"),

@@ -22,6 +22,44 @@ FREE: int = 0
 OCCUPIED: int = 100
 UNKNOWN: int = -1
 
+#: Cell sizes a grid may have, metres per cell, [0.1 mm, 10 km]: a finer cell resolves
+#: nothing a robot's sensor does, a coarser one holds no street; outside, the GVG's lengths
+#: and angles overflow or vanish (1e300 m cells make every edge angle 0).
+MIN_RESOLUTION, MAX_RESOLUTION = 1e-4, 1e4
+#: Largest ``|x|``, ``|y|`` of a grid's origin, metres (10^9 m, a thousand Earth radii):
+#: beyond it a float64 coordinate no longer resolves a cell (at 1e308 every cell is at the
+#: same place).
+MAX_ORIGIN_M = 1e9
+#: Largest ``|yaw|`` of a grid's origin, radians (a yaw is meaningful modulo 2 pi; 1e300 has
+#: no digit left below it).
+MAX_ORIGIN_YAW = 1e3
+
+
+def check_resolution(value: float, where: str) -> float:
+    """``value`` as a cell size in metres, or :class:`MapError` ``WHERE: field 'resolution':
+    VALUE: why`` outside [:data:`MIN_RESOLUTION`, :data:`MAX_RESOLUTION`]."""
+    if not (np.isfinite(value) and MIN_RESOLUTION <= value <= MAX_RESOLUTION):
+        raise MapError(
+            f"{where}: field 'resolution': {value!r}: must be in "
+            f"[{MIN_RESOLUTION:g}, {MAX_RESOLUTION:g}] metres per cell"
+        )
+    return float(value)
+
+
+def check_origin(origin: tuple[float, ...], where: str) -> tuple[float, float, float]:
+    """``origin`` as ``(x, y, yaw)``, or :class:`MapError` when it is not 3 finite numbers
+    within :data:`MAX_ORIGIN_M` metres and :data:`MAX_ORIGIN_YAW` radians."""
+    values = tuple(float(v) for v in origin)
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise MapError(f"{where}: field 'origin': {origin!r:.60}: must be 3 finite numbers")
+    x, y, yaw = values
+    if max(abs(x), abs(y)) > MAX_ORIGIN_M or abs(yaw) > MAX_ORIGIN_YAW:
+        raise MapError(
+            f"{where}: field 'origin': [{x:g}, {y:g}, {yaw:g}]: x and y must be within "
+            f"{MAX_ORIGIN_M:g} m and yaw within {MAX_ORIGIN_YAW:g} rad"
+        )
+    return x, y, yaw
+
 
 @dataclass(frozen=True, eq=False)
 class OccupancyGrid:
@@ -33,9 +71,12 @@ class OccupancyGrid:
         ``(rows, cols)`` ``int8`` array of FREE (0), OCCUPIED (100) or UNKNOWN (-1); row 0 is
         the lowest y.
     resolution
-        Cell edge length in metres per cell (> 0).
+        Cell edge length in metres per cell, in [:data:`MIN_RESOLUTION`,
+        :data:`MAX_RESOLUTION`].
     origin
-        World pose ``(x, y, yaw)`` of the lower-left corner of cell (0, 0), metres and radians.
+        World pose ``(x, y, yaw)`` of the lower-left corner of cell (0, 0), metres and radians
+        (``|x|``, ``|y|`` at most :data:`MAX_ORIGIN_M`, ``|yaw|`` at most
+        :data:`MAX_ORIGIN_YAW`).
     """
 
     cells: np.ndarray
@@ -53,13 +94,8 @@ class OccupancyGrid:
         bad = values[~np.isin(values, (FREE, OCCUPIED, UNKNOWN))]
         if bad.size:
             raise MapError(f"grid: field 'cells' holds value {int(bad[0])}; allowed 0, 100, -1")
-        if not (np.isfinite(self.resolution) and self.resolution > 0):
-            raise MapError(
-                f"grid: field 'resolution' must be a positive number, got {self.resolution}"
-            )
-        origin = tuple(float(v) for v in self.origin)
-        if len(origin) != 3 or not all(np.isfinite(origin)):
-            raise MapError(f"grid: field 'origin' must be 3 finite numbers, got {self.origin}")
+        check_resolution(self.resolution, "grid")
+        origin = check_origin(self.origin, "grid")
         cells = cells.astype(np.int8, copy=True)
         cells.setflags(write=False)
         object.__setattr__(self, "cells", cells)

@@ -75,10 +75,13 @@ from scipy import ndimage
 
 from hsslam.errors import WorldError
 from hsslam.world.grid import OccupancyGrid
+from hsslam.world.mapio import DEFAULT_MAX_CELLS
 
 MIN_NODES = 4
 MIN_STREET_CELLS = 6.0  # streets must be this many cells wide for the GVG to be resolvable
-MAX_CELLS_PER_SIDE = 20000
+#: The largest world a side (cells): one whose grid ``load_map`` can read back (its default
+#: limit of 60 M cells); 20 000 a side would take 400 M cells and gigabytes before the GVG.
+MAX_CELLS_PER_SIDE = math.isqrt(DEFAULT_MAX_CELLS)
 MIN_BLOCK_STREETS = 2.0  # a block must be at least this many street widths across
 ALLEY_BLOCK_STREETS = 4.0  # blocks narrower than this many street widths get no alley
 ALLEY_DEPTH = (0.3, 0.5)  # alley depth as a fraction of the block
@@ -648,7 +651,8 @@ def hse_layout(
     if cells > MAX_CELLS_PER_SIDE:
         raise WorldError(
             f"hse: option 'size_m'={size_m} at resolution {resolution} gives {cells} cells a"
-            f" side; at most {MAX_CELLS_PER_SIDE}"
+            f" side; at most {MAX_CELLS_PER_SIDE} ({DEFAULT_MAX_CELLS} cells, the largest map"
+            " load_map reads); refused before allocating"
         )
     wall = _wall(roughness, resolution)
     span = size_m - 2 * wall - street_width  # first to last street centre line

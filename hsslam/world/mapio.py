@@ -25,7 +25,15 @@ import yaml
 from PIL import Image, UnidentifiedImageError
 
 from hsslam.errors import MapError
-from hsslam.world.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from hsslam.safeio import load_yaml, open_regular
+from hsslam.world.grid import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    OccupancyGrid,
+    check_origin,
+    check_resolution,
+)
 
 #: Default largest grid :func:`load_map` accepts (cells); pass ``max_cells`` to change it.
 DEFAULT_MAX_CELLS: int = 60_000_000
@@ -54,12 +62,7 @@ def _number(meta: dict[str, Any], key: str, path: Path, default: Any = ...) -> f
 
 
 def _read_meta(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise MapError(f"{path}: map yaml not found")
-    try:
-        meta = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise MapError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    meta = load_yaml(path, MapError, "map yaml")
     if not isinstance(meta, dict):
         raise MapError(f"{path}: expected a mapping of map_server keys, got {type(meta).__name__}")
     return meta
@@ -98,17 +101,15 @@ def load_map(path: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> Occupan
     image_name = _field(meta, "image", path)
     if not isinstance(image_name, str) or not image_name:
         raise MapError(f"{path}: field 'image' must be a file name, got {image_name!r}")
-    resolution = _number(meta, "resolution", path)
-    if resolution <= 0:
-        raise MapError(f"{path}: field 'resolution' must be positive, got {resolution}")
+    resolution = check_resolution(_number(meta, "resolution", path), str(path))
     origin = _field(meta, "origin", path)
     if (
         not isinstance(origin, list | tuple)
         or len(origin) != 3
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in origin)
-        or not all(np.isfinite(origin))
     ):
-        raise MapError(f"{path}: field 'origin' must be [x, y, yaw] numbers, got {origin!r}")
+        raise MapError(f"{path}: field 'origin' must be [x, y, yaw] numbers, got {origin!r:.60}")
+    origin = check_origin(origin, str(path))
     negate = _field(meta, "negate", path, 0)
     if negate not in (0, 1, True, False):
         raise MapError(f"{path}: field 'negate' must be 0 or 1, got {negate!r}")
@@ -130,16 +131,16 @@ def load_map(path: str | Path, *, max_cells: int = DEFAULT_MAX_CELLS) -> Occupan
     cells = _classify(pixels, alpha, mode, bool(negate), occ_th, free_th)
     if not (cells == FREE).any():
         raise MapError(f"{path}: map has no free cells (image '{image_name}', mode {mode})")
-    return OccupancyGrid(np.flipud(cells), resolution, tuple(float(v) for v in origin))
+    return OccupancyGrid(np.flipud(cells), resolution, origin)
 
 
 def _read_image(
     image_path: Path, yaml_path: Path, max_cells: int
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    if not image_path.is_file():
+    if not image_path.exists():
         raise MapError(f"{yaml_path}: field 'image': file '{image_path.name}' not found")
     try:
-        with Image.open(image_path) as img:
+        with open_regular(image_path, MapError, "map image") as f, Image.open(f) as img:
             width, height = img.size
             if width * height > max_cells:
                 raise MapError(
@@ -152,9 +153,18 @@ def _read_image(
                 alpha = np.asarray(img.getchannel("A"), dtype=np.uint8)
             if img.mode in ("I", "I;16", "I;16B", "I;16L", "F"):
                 raise MapError(f"{image_path}: image mode {img.mode} is not an 8-bit map image")
-            pixels = np.asarray(img.convert("RGB") if img.mode == "P" else img)
+            # "1" (bilevel) reads as booleans 0/1 (all black on the 0-255 scale): widen it.
+            converted = {"P": "RGB", "1": "L"}.get(img.mode)
+            pixels = np.asarray(img.convert(converted) if converted else img)
+    except Image.DecompressionBombError:
+        # Pillow refuses an image past twice its own pixel limit while opening it, before
+        # our check above can see its size: the same refusal, in our words.
+        raise MapError(
+            f"{image_path}: the image header's size exceeds the limit of {max_cells} cells "
+            "(max_cells); refused before reading it"
+        ) from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-        raise MapError(f"{image_path}: not a readable image ({exc})") from None
+        raise MapError(f"{image_path}: not a readable image ({str(exc)[:80]})") from None
     if pixels.ndim == 3:
         # ROS averages the colour channels.
         pixels = pixels[..., :3].astype(np.float64).mean(axis=2)
