@@ -290,13 +290,14 @@ def run_command(
     graph.g2o, trajectory.tum, associations.csv and config.yaml."""
     from hsslam.errors import ConfigError
     from hsslam.pipeline import WorldSpec, run
-    from hsslam.robot.params import check_systematic, check_uncertainty
+    from hsslam.robot.params import check_seed, check_systematic, check_uncertainty
 
     if not (uncertainty >= 0 and uncertainty == uncertainty and uncertainty != float("inf")):
         raise ConfigError(
             f"option '--uncertainty': must be a finite number >= 0, got {uncertainty}"
         )
     check_uncertainty(uncertainty, "option '--uncertainty'")
+    check_seed(seed, "option '--seed'")
     check_systematic(_parse_systematic(systematic), "option '--systematic'")
     _check_kinds(blocks, layout)
     cfg = _load_config(config, strategy=strategy, calibration=False if no_calibration else None)

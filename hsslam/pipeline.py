@@ -55,7 +55,7 @@ from hsslam.odometry import OdometryModel
 from hsslam.outdir import staged
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.kinematics import SystematicError
-from hsslam.robot.params import check_systematic, check_uncertainty
+from hsslam.robot.params import check_seed, check_systematic, check_uncertainty
 from hsslam.robot.records import Traversal, TraversalTruth
 from hsslam.scene import SimClock, open_scene
 from hsslam.slam import HSSLAM, SLAMError, SLAMReport
@@ -316,6 +316,7 @@ def run(
     partial log in ``OUT.failed``."""
     config = config or SLAMConfig()
     check_uncertainty(uncertainty, "run: uncertainty")
+    check_seed(seed, "run: seed")
     check_systematic(systematic, "run: systematic")
     settings = (uncertainty, seed, systematic, config, progress, log_compression)
     if out is None:

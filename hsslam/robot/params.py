@@ -61,6 +61,21 @@ def check_uncertainty(u: Any, field: str = "robot params: field 'u'") -> float:
     return float(u)
 
 
+#: Seeds are what ``numpy.random.SeedSequence`` takes: integers in [0, 2**128) (it refuses a
+#: negative one; far larger ones are only slower to hash).
+SEED_MAX = 2**128
+
+
+def check_seed(seed: Any, field: str = "robot params: field 'seed'") -> int:
+    """``seed`` as an int, or :class:`RobotError` (``FIELD: VALUE: why``) when it is not an
+    integer in ``[0, SEED_MAX)``."""
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise RobotError(f"{field}: {str(seed)[:40]!r}: must be an integer")
+    if not 0 <= seed < SEED_MAX:
+        raise RobotError(f"{field}: {str(seed)[:40]}: must be an integer in [0, 2**128)")
+    return seed
+
+
 def check_systematic(
     values: Any, field: str = "robot params: field 'systematic'"
 ) -> tuple[float, float]:
