@@ -129,8 +129,16 @@ def extract_gvg(
     Raises
     ------
     GVGError
-        When a parameter is out of range or no GVG is left (no free space wide enough).
+        When ``grid`` is not an OccupancyGrid, a parameter is out of range, or no GVG is
+        left (no free space wide enough).
     """
+    if not isinstance(grid, OccupancyGrid):
+        # A bare array has no resolution or origin: the GVG's metres cannot be computed.
+        raise GVGError(
+            f"extract_gvg: argument 'grid': a {type(grid).__module__}.{type(grid).__name__}: "
+            "must be an hsslam.world.OccupancyGrid (wrap a free-space mask with "
+            "OccupancyGrid.from_free_mask(mask, resolution))"
+        )
     params = _params(
         grid,
         min_clearance,
