@@ -573,7 +573,7 @@ def test_garbage_is_refused_naming_the_file(junk):
 
 
 def test_a_missing_file_is_a_log_error(tmp_path):
-    with pytest.raises(LogError, match=r"nothere\.mcap: cannot open"):
+    with pytest.raises(LogError, match=r"nothere\.mcap: run log not found"):
         read_run_log(tmp_path / "nothere.mcap")
 
 

@@ -19,6 +19,7 @@ from typing import Any
 from hsslam import __version__
 from hsslam.errors import LogError
 from hsslam.logs.codec import free_to_json
+from hsslam.safeio import open_regular
 
 SCHEMA_VERSION = 1
 
@@ -87,7 +88,7 @@ def make_header(header: RunHeader | Mapping[str, Any]) -> RunHeader:
 def file_sha256(path: str | Path) -> str:
     """Hex SHA-256 of a file's bytes (to pin the map a run used)."""
     digest = hashlib.sha256()
-    with open(path, "rb") as f:
+    with open_regular(path, LogError, "file to hash") as f:  # a FIFO would block for ever
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()

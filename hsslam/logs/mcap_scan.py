@@ -26,6 +26,9 @@ from hsslam.errors import LogError
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = 22  # channel id, sequence, log time, publish time
+#: The largest chunk decompressed (bytes). Writers chunk by a few MiB at most (mcap's default
+#: is 1 MiB, hsslam's one record per chunk); a 1 kB zstd frame can declare terabytes.
+MAX_CHUNK_BYTES = 256 << 20
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,12 @@ def _parse(opcode: int, body: bytes, offset: int, end: int, name: str) -> list[S
             return [ScanItem(offset, end, Statistics.read(stream))]
         if opcode == Opcode.CHUNK:
             chunk = Chunk.read(stream)
+            if chunk.uncompressed_size > MAX_CHUNK_BYTES:
+                raise LogError(
+                    f"{name}: Chunk record at byte {offset}: uncompressed_size "
+                    f"{chunk.uncompressed_size}: exceeds {MAX_CHUNK_BYTES} bytes; refused "
+                    "before decompressing"
+                )
             inner = breakup_chunk(chunk, validate_crc=True)
             return [
                 ScanItem(offset, end, r) for r in inner if isinstance(r, Schema | Channel | Message)

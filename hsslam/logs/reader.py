@@ -21,6 +21,7 @@ from hsslam.logs import topics
 from hsslam.logs.header import SCHEMA_VERSION, RunHeader
 from hsslam.logs.mcap_scan import ScanEnd, scan
 from hsslam.logs.topics import LogEvent
+from hsslam.safeio import open_regular
 from hsslam.robot.records import Observation, Traversal, TraversalTruth
 
 
@@ -117,6 +118,9 @@ class _Decoder:
             raise
         except LogError as exc:
             raise LogError(f"{where}: {exc}") from None
+        except RecursionError:
+            # json and the record decoder recurse per level: 100 000 nested lists end here.
+            raise LogError(f"{where}: JSON nested too deep to be a run record") from None
 
     def _decode(self, topic: str, value: Any) -> RunRecord | None:
         if topic == topics.HEADER:
@@ -209,10 +213,7 @@ def iter_run_log(path: str | Path | BinaryIO, *, strict: bool = False) -> Iterat
         f, name, own = path, str(getattr(path, "name", "<stream>")), False
     else:
         name, own = str(path), True
-        try:
-            f = open(path, "rb")
-        except OSError as exc:
-            raise LogError(f"{name}: cannot open ({exc.strerror})") from None
+        f = open_regular(path, LogError, "run log")  # a FIFO would block for ever
     dec = _Decoder(name)
     path = Path(name)
     try:
