@@ -33,6 +33,7 @@ import contextlib
 import csv
 import logging
 import math
+import os
 import platform
 import time
 from collections.abc import Iterator
@@ -64,29 +65,52 @@ from hsslam.world import OccupancyGrid, hse, load_map
 logger = logging.getLogger(__name__)
 
 
-def map_reference(path: Path) -> dict[str, Any]:
+def map_reference(path: Path, relative_to: Path | None = None) -> dict[str, Any]:
     """A run log's reference to a map: its path and the SHA-256 of the yaml and of the image
-    (two maps can share a yaml text and differ in the image)."""
+    (two maps can share a yaml text and differ in the image). ``relative_to``: the directory
+    the log is written in; the path is then written relative to it, which is what a replay
+    resolves it against (see :meth:`WorldSpec.from_reference`)."""
     from hsslam.world.mapio import map_image_path
 
     image = map_image_path(path)
+    shown = str(path) if relative_to is None else os.path.relpath(path, relative_to)
     return {
         "kind": "map",
-        "path": str(path),
+        "path": shown,
         "sha256": file_sha256(path),
         "image_sha256": file_sha256(image),
     }
 
 
-def check_map_reference(ref: dict[str, Any], path: Path, source: str) -> None:
-    """Refuse to replay a log against a map other than the one it was recorded in."""
-    got = map_reference(path)
-    for key in ("sha256", "image_sha256"):
+_MAP_HASHES = ("sha256", "image_sha256")
+
+
+def check_map_reference(
+    ref: dict[str, Any], path: Path, source: str, *, required: bool = False
+) -> None:
+    """Refuse to replay a log against a map other than the one it was recorded in.
+
+    The yaml's hash is compared before the yaml is parsed, so a log cannot have any file the
+    user can read parsed (and fragments of it echoed in an error) by naming it: only the file
+    it pinned. ``required``: a reference without both hashes is refused too (a log's own map;
+    an explicit ``--map`` is the user's choice and checked only against the hashes given)."""
+    from hsslam.world.mapio import map_image_path
+
+    for key in _MAP_HASHES:
         want = ref.get(key)
-        if want is not None and want != got[key]:
+        if required and not isinstance(want, str):
             raise LogError(
-                f"{source}: map '{path}' differs from the run log's map ({key} "
-                f"{got[key][:12]}... against {str(want)[:12]}...): a log of another world"
+                f"{source}: header field 'world.{key}': {str(want)[:20]}: a log's map must be "
+                "pinned by its hash; pass --map to replay in a map of your choice"
+            )
+        if want is None:
+            continue
+        target = path if key == "sha256" else map_image_path(path)
+        got = file_sha256(target)
+        if want != got:
+            raise LogError(
+                f"{source}: map '{str(path)[:80]}' differs from the run log's map ({key} "
+                f"{got[:12]}... against {str(want)[:12]}...): a log of another world"
             )
 
 
@@ -122,17 +146,18 @@ class WorldSpec:
     layout: str = "grid"
     start: tuple[float, float] | None = None
 
-    def reference(self) -> dict[str, Any]:
+    def reference(self, relative_to: Path | None = None) -> dict[str, Any]:
         """The JSON reference written into a run log's header (``start`` only when set, so
-        references of default starts read as before it existed)."""
-        ref = self._world_reference()
+        references of default starts read as before it existed); a map's path relative to
+        ``relative_to`` (the log's directory) when given."""
+        ref = self._world_reference(relative_to)
         if self.start is not None:
             ref["start"] = [float(self.start[0]), float(self.start[1])]
         return ref
 
-    def _world_reference(self) -> dict[str, Any]:
+    def _world_reference(self, relative_to: Path | None) -> dict[str, Any]:
         if self.map is not None:
-            return map_reference(self.map)
+            return map_reference(self.map, relative_to)
         ref: dict[str, Any] = {
             "kind": "hse",
             "size_m": self.size_m,
@@ -146,9 +171,16 @@ class WorldSpec:
         return ref
 
     @classmethod
-    def from_reference(cls, ref: dict[str, Any], source: str) -> WorldSpec:
+    def from_reference(
+        cls, ref: dict[str, Any], source: str, base: Path | None = None
+    ) -> WorldSpec:
         """Inverse of :meth:`reference`; a generated world's ``blocks`` and ``layout``
-        default to ``"varied"`` and ``"grid"`` (logs written before they existed)."""
+        default to ``"varied"`` and ``"grid"`` (logs written before they existed).
+
+        A map's relative path is resolved against ``base`` (the log's directory; the current
+        directory when ``None``), and the map must have both hashes the reference gives, which
+        it must give (:func:`check_map_reference` with ``required``): a log decides which
+        file is read only by pinning it."""
         from hsslam.world.hse import BLOCKS, LAYOUTS
 
         kind = ref.get("kind")
@@ -176,11 +208,14 @@ class WorldSpec:
             return spec
         if kind == "map":
             path = Path(str(ref.get("path", "")))
+            if base is not None and not path.is_absolute():
+                path = base / path
             if not path.is_file():
                 raise LogError(
-                    f"{source}: header field 'world': map file '{path}' not found; pass --map"
+                    f"{source}: header field 'world.path': '{str(path)[:80]}': map file not "
+                    "found (resolved against the log's directory); pass --map"
                 )
-            check_map_reference(ref, path, source)
+            check_map_reference(ref, path, source, required=True)
             return cls(map=path, start=start)
         raise LogError(f"{source}: header field 'world' has unknown kind {kind!r}")
 
@@ -345,8 +380,9 @@ def _run_live(
     slam = slam_for(params, config, grid.resolution)
     slam.observers.append(_Narrator(slam))
     _log_setup("run", gvg, params, uncertainty)
+    reference = world.reference(relative_to=out)  # the log's (and the summary's) directory
     header = {
-        "world": world.reference(),
+        "world": reference,
         "robot": params.to_dict(),
         "seed": seed,
         "extra": {"config": config.model_dump(mode="json"), "uncertainty": uncertainty},
@@ -399,7 +435,7 @@ def _run_live(
             )
         if scene is not None:
             scene.finish()
-    setup = RunSetup(uncertainty, seed, systematic, world.reference(), piece, params)
+    setup = RunSetup(uncertainty, seed, systematic, reference, piece, params)
     ended = _Ending(status, truncated_log=False)
     return _finish(slam, traversals, start_node, grid, config, out, began, setup, ended)
 
@@ -445,6 +481,11 @@ def _replay(
         raise LogError(
             f"{log_path}: {log.message or 'no header or start record'}; nothing to replay"
         )
+    if not log.traversals:
+        raise LogError(
+            f"{log_path}: no traversals (a header and a start only"
+            f"{'; ' + log.message if log.truncated else ''}); nothing to replay"
+        )
     source = str(log_path)
     ref = dict(log.header.world)
     if map_path is not None:
@@ -455,7 +496,7 @@ def _replay(
         check_map_reference(ref, map_path, source)
         world = WorldSpec(map=map_path, start=start_of_reference(ref, source))
     else:
-        world = WorldSpec.from_reference(ref, source)
+        world = WorldSpec.from_reference(ref, source, base=Path(log_path).parent)
     grid, piece = world_piece(world)
     gvg = piece.gvg
     params = RobotParams.from_dict(dict(log.header.robot))

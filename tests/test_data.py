@@ -63,8 +63,8 @@ def test_shipped_log_is_complete_and_names_the_shipped_map():
     assert len(log.traversals) == summary["arrivals"] == 32
     assert [t.step for t in log.traversals] == list(range(32))
     assert all(t.truth is not None for t in log.traversals)
-    # A path relative to the project root, so the README example works from a clone.
-    assert log.header.world["path"] == "data/small_world/map.yaml"
+    # A path relative to the log's own directory, which a replay resolves it against.
+    assert log.header.world["path"] == "../small_world/map.yaml"
     check_map_reference(log.header.world, MAP)  # raises if the map is not the recorded one
     assert log.header.seed == summary["seed"] == 0
     assert log.header.extra["uncertainty"] == summary["uncertainty"] == 0.2
@@ -86,9 +86,9 @@ def test_replay_gives_the_recorded_associations(replayed):
     assert got["node_ate_m"] == pytest.approx(summary["node_ate_m"], rel=0.1)
 
 
-def test_readme_replay_example_resolves_the_map_from_the_project_root(tmp_path, monkeypatch):
-    monkeypatch.chdir(ROOT)
-    result = replay(Path("data/small_run/run.mcap"), out=tmp_path / "replay", progress=False)
+def test_readme_replay_example_resolves_the_map_against_the_log(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # anywhere: the map path is relative to the log
+    result = replay(RUN / "run.mcap", out=Path("replay"), progress=False)
     assert result.summary["associations"] == _summary()["associations"]
     assert (tmp_path / "replay" / "summary.json").is_file()
 
