@@ -141,7 +141,7 @@ _FLOAT_12 = re.compile(
 class SafeLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that refuses aliases and reads YAML 1.2 floats."""
 
-    def compose_node(self, parent: Any, index: Any) -> Any:  # noqa: D102
+    def compose_node(self, parent: Any, index: Any) -> Any:
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
             raise yaml.composer.ComposerError(
@@ -170,7 +170,7 @@ def load_yaml(path: str | Path, error: type[HSSLAMError], what: str = "file") ->
     """
     text = read_text(path, error, what)
     try:
-        return yaml.load(text, Loader=SafeLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=SafeLoader)  # a yaml.SafeLoader: plain data only
     except yaml.YAMLError as exc:
         first = str(exc).replace("\n", " ")
         if isinstance(exc, yaml.MarkedYAMLError) and exc.problem:

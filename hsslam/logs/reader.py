@@ -21,8 +21,8 @@ from hsslam.logs import topics
 from hsslam.logs.header import SCHEMA_VERSION, RunHeader
 from hsslam.logs.mcap_scan import ScanEnd, scan
 from hsslam.logs.topics import LogEvent
-from hsslam.safeio import open_regular
 from hsslam.robot.records import Observation, Traversal, TraversalTruth
+from hsslam.safeio import open_regular
 
 
 @dataclass(frozen=True)
