@@ -45,6 +45,7 @@ from hsslam.eval.sweep_table import (
     record_of_error,
     write_canonical,
 )
+from hsslam.safeio import read_text
 
 TABLE_NAME = "sweep.csv"
 META_NAME = "sweep.json"
@@ -144,8 +145,11 @@ def run_sweep(
     table = out / TABLE_NAME
     runs = spec.runs()
     with _locked(out):
-        _check_meta(out, spec)
+        meta = _check_meta(out, spec)
+        # Read (and so check) the table before anything in the directory is written: a
+        # sweep refused for its table leaves the directory as it was.
         existing = read_table(table) if table.exists() else []
+        _write_meta(out, spec, meta)
         done = {r.key for r in existing}
         todo = [r for r in runs if r.key not in done]
         new: list[SweepRecord] = []
@@ -211,15 +215,19 @@ def sweep_meta(spec: SweepSpec) -> dict[str, Any]:
     }
 
 
-def _check_meta(out: Path, spec: SweepSpec) -> None:
-    """Refuse a directory of another sweep; (re)write ``sweep.json`` and ``config.yaml``."""
+def _check_meta(out: Path, spec: SweepSpec) -> dict[str, Any]:
+    """Refuse a directory of another sweep (writing nothing); return ``sweep.json``'s new
+    contents."""
     path = out / META_NAME
     meta = json.loads(json.dumps(sweep_meta(spec)))
     if path.exists():
         try:
-            old = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise SweepError(f"{path}: unreadable ({exc})") from None
+            old = json.loads(read_text(path, SweepError, "sweep.json"))
+        except (json.JSONDecodeError, RecursionError) as exc:
+            why = "nested too deep" if isinstance(exc, RecursionError) else str(exc)[:80]
+            raise SweepError(f"{path}: unreadable ({why})") from None
+        if not isinstance(old, dict):
+            raise SweepError(f"{path}: not a sweep.json (a {type(old).__name__}, not an object)")
         if isinstance(old.get("world"), dict) and "size_m" in old["world"]:
             # sweeps written before the generator had kinds ran the varied grid
             old["world"] = {"blocks": "varied", "layout": "grid", **old["world"]}
@@ -229,6 +237,12 @@ def _check_meta(out: Path, spec: SweepSpec) -> None:
                     f"{path}: this directory holds a sweep of another {name.replace('_', ' ')} "
                     f"({_short(old.get(name))} here, {_short(meta[name])} asked); use another --out"
                 )
+    return meta
+
+
+def _write_meta(out: Path, spec: SweepSpec, meta: dict[str, Any]) -> None:
+    """(Re)write ``sweep.json`` and ``config.yaml``."""
+    path = out / META_NAME
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(meta, indent=2) + "\n")
     os.replace(tmp, path)

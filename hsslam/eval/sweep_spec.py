@@ -86,10 +86,8 @@ class RunSpec:
     def key(self) -> str:
         """Identifies the run inside its sweep directory (the world and base config are fixed
         per directory, see :mod:`hsslam.eval.sweep`)."""
-        ed, eb = self.systematic
-        return (
-            f"{self.strategy}|{self.overrides_json}|u={self.uncertainty!r}"
-            f"|sys={ed!r},{eb!r}|seed={self.seed_index}"
+        return run_key(
+            self.strategy, self.overrides_json, self.uncertainty, self.systematic, self.seed_index
         )
 
     def config(self) -> SLAMConfig:
@@ -97,6 +95,19 @@ class RunSpec:
         base = SLAMConfig.from_dict(json.loads(self.config_json), source="sweep base config")
         overrides = json.loads(self.overrides_json)
         return base.with_overrides(**{**overrides, "strategy": self.strategy})
+
+
+def run_key(
+    strategy: str,
+    overrides_json: str,
+    uncertainty: float,
+    systematic: tuple[float, float],
+    seed_index: int,
+) -> str:
+    """The key of a run (:attr:`RunSpec.key`) from its grid coordinates; a table row's key
+    must be this of its own columns."""
+    ed, eb = systematic
+    return f"{strategy}|{overrides_json}|u={uncertainty!r}|sys={ed!r},{eb!r}|seed={seed_index}"
 
 
 def sort_key(

@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, get_type_hints
 
 from hsslam.errors import SweepError  # re-exported: its home is hsslam.errors
-from hsslam.eval.sweep_spec import RunSpec, sort_key
+from hsslam.eval.sweep_spec import RunSpec, run_key, sort_key
+from hsslam.safeio import open_regular
 
 if TYPE_CHECKING:
     from hsslam.eval.report import RunReport
@@ -214,7 +215,7 @@ def _header() -> str:
 def read_table(path: Path) -> list[SweepRecord]:
     """The complete rows of a sweep table, in file order; a partial last line (a sweep
     killed while writing) is ignored, a malformed complete row raises :class:`SweepError`."""
-    text = Path(path).read_text(encoding="utf-8")
+    text = _read_utf8(Path(path))
     complete = text[: text.rfind("\n") + 1]
     if not complete:
         return []
@@ -231,8 +232,40 @@ def read_table(path: Path) -> list[SweepRecord]:
             )
         source = f"{path}: line {number}"
         values = {c: _parse(c, v, source) for c, v in zip(COLUMNS, row, strict=True)}
-        records.append(SweepRecord(**values))
+        record = SweepRecord(**values)
+        _check_key(record, source)
+        records.append(record)
     return records
+
+
+def _read_utf8(path: Path) -> str:
+    """The table's text: a regular file of UTF-8 (a table grows by rows, so no size bound)."""
+    with open_regular(path, SweepError, "sweep table") as f:
+        data = f.read()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SweepError(
+            f"{path}: sweep table is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+            f"{exc.start}); not a table hsslam wrote"
+        ) from None
+
+
+def _check_key(record: SweepRecord, source: str) -> None:
+    """Refuse a row whose key is not that of its own grid columns: the sweep would take the
+    row for another run's (skip that run, or mix its results in)."""
+    want = run_key(
+        record.strategy,
+        record.overrides,
+        record.uncertainty,
+        (record.E_d, record.E_b),
+        record.seed_index,
+    )
+    if record.key != want:
+        raise SweepError(
+            f"{source}: column 'key': {record.key[:60]!r}: is not the key of the row's own "
+            f"columns ({want[:60]!r}); the table was edited"
+        )
 
 
 def unique_by_key(records: Iterable[SweepRecord]) -> list[SweepRecord]:
