@@ -389,6 +389,35 @@ def test_cli_bad_input_is_one_line(tmp_path):
     assert "no Dask scheduler answered" in closed.stderr.strip().splitlines()[-1]
 
 
+def test_local_dask_cluster_uses_tls_and_refuses_other_clients(monkeypatch):
+    """The LocalCluster of --executor dask is TLS with temporary credentials: our client
+    runs work, a client with other credentials (another local user) is refused."""
+    import distributed
+
+    from hsslam.eval import sweep_exec
+
+    made = []
+
+    class Recording(distributed.LocalCluster):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    monkeypatch.setattr(distributed, "LocalCluster", Recording)
+    stream = sweep_exec.execute(abs, [-1, -2], executor="dask", workers=1)
+    try:
+        first = next(stream)
+        (cluster,) = made
+        assert cluster.scheduler_address.startswith("tls://127.0.0.1:")
+        assert cluster.security.require_encryption
+        stranger = distributed.security.Security.temporary()
+        with pytest.raises((OSError, TimeoutError)):
+            distributed.Client(cluster.scheduler_address, security=stranger, timeout=5)
+        assert sorted([first, *stream]) == [1, 2]
+    finally:
+        stream.close()
+
+
 def test_missing_dask_names_the_extra(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "distributed", None)
     with pytest.raises(SweepError, match=r"pip install 'hsslam\[distributed\]'"):

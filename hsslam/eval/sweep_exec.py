@@ -7,8 +7,11 @@ finish (completion order; the table is put in canonical order afterwards).
   bar's monitor, and their locks); needs nothing beyond the standard library.
 - ``dask``: :mod:`dask.distributed`, either an existing cluster (``scheduler``, an address such as
   ``tcp://HOST:PORT``; hsslam must be installed on its workers and map files readable there) or a
-  :class:`~distributed.LocalCluster` of ``workers`` single-threaded worker processes. Dask is the
-  ``distributed`` extra and is imported only here, only when asked for.
+  :class:`~distributed.LocalCluster` of ``workers`` single-threaded worker processes on
+  127.0.0.1, secured by TLS with temporary credentials (``Security.temporary()``: no other
+  client can submit work to it). Dask moves pickles, so a ``scheduler`` must be a cluster you
+  trust: whoever controls it runs code in this process. Dask is the ``distributed`` extra and
+  is imported only here, only when asked for.
 """
 
 from __future__ import annotations
@@ -101,12 +104,17 @@ def _dask(
     distributed = _import_distributed()
     cluster = None
     if scheduler is None:
+        # Dask moves pickles: a cluster open to any local user runs their code as ours. TLS
+        # with temporary credentials (a CA and certificate made for this cluster, held in
+        # memory by this process and its workers) refuses every client but ours.
         cluster = distributed.LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
+            host="127.0.0.1",
             dashboard_address=None,
             silence_logs=logging.ERROR,
+            security=_temporary_security(distributed),
         )
         client = distributed.Client(cluster)
     else:
@@ -120,6 +128,17 @@ def _dask(
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _temporary_security(distributed: Any) -> Any:
+    """``distributed``'s TLS security with temporary credentials (needs ``cryptography``)."""
+    try:
+        return distributed.security.Security.temporary()
+    except ImportError:
+        raise SweepError(
+            "the dask executor's local cluster uses TLS and needs the cryptography package: "
+            "pip install 'hsslam[distributed]'"
+        ) from None
 
 
 def _check_address(address: str) -> None:
