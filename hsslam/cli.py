@@ -289,6 +289,7 @@ def run_command(
     """Simulate a robot mapping a world with HS-SLAM; write OUT/summary.json, run.mcap, map.png,
     graph.g2o, trajectory.tum, associations.csv and config.yaml."""
     from hsslam.errors import ConfigError
+    from hsslam.logs.writer import check_compression
     from hsslam.pipeline import WorldSpec, run
     from hsslam.robot.params import check_seed, check_systematic, check_uncertainty
 
@@ -298,6 +299,7 @@ def run_command(
         )
     check_uncertainty(uncertainty, "option '--uncertainty'")
     check_seed(seed, "option '--seed'")
+    check_compression(log_compression, "option '--log-compression'")
     check_systematic(_parse_systematic(systematic), "option '--systematic'")
     _check_kinds(blocks, layout)
     cfg = _load_config(config, strategy=strategy, calibration=False if no_calibration else None)

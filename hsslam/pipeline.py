@@ -52,6 +52,7 @@ from hsslam.gvg import extract_gvg
 from hsslam.gvg.graph import GVG
 from hsslam.gvg.pieces import Piece, select_piece
 from hsslam.logs import RunLogWriter, file_sha256, read_run_log
+from hsslam.logs.writer import check_compression
 from hsslam.odometry import OdometryModel
 from hsslam.outdir import staged
 from hsslam.robot import RobotParams, Simulator
@@ -352,6 +353,7 @@ def run(
     config = config or SLAMConfig()
     check_uncertainty(uncertainty, "run: uncertainty")
     check_seed(seed, "run: seed")
+    check_compression(log_compression, "run: log_compression")
     check_systematic(systematic, "run: systematic")
     settings = (uncertainty, seed, systematic, config, progress, log_compression)
     if out is None:

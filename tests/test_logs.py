@@ -701,7 +701,7 @@ def test_writer_refuses_bad_input(tmp_path):
     start, travs = run_records(6, 2)
     with pytest.raises(LogError, match="missing 'robot'"):
         RunLogWriter(tmp_path / "a.mcap", {"world": {}})
-    with pytest.raises(LogError, match="unknown compression 'gzip'"):
+    with pytest.raises(LogError, match="'gzip': unknown compression"):
         RunLogWriter(tmp_path / "a.mcap", HEADER, compression="gzip")
     with RunLogWriter(tmp_path / "b.mcap", HEADER) as log:
         log.write_start(start)

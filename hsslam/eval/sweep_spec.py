@@ -177,6 +177,10 @@ class SweepSpec:
             raise ConfigError(f"sweep: seeds must be >= 1, got {self.seeds}")
         if self.root_seed < 0:
             raise ConfigError(f"sweep: root seed must be >= 0, got {self.root_seed}")
+        if self.world_seed is not None and self.world_seed < 0:
+            raise ConfigError(
+                f"option '--world-seed': {self.world_seed}: must be >= 0 (a generator seed)"
+            )
         for o in self.overrides:
             if "strategy" in o:
                 raise ConfigError("sweep: overrides may not set 'strategy' (it is a grid axis)")

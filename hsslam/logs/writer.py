@@ -31,6 +31,18 @@ from hsslam.robot.records import Observation, Traversal
 
 Compression = Literal["none", "zstd", "lz4"]
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4}
+#: The chunk compressions a run log may be written with.
+COMPRESSIONS: tuple[str, ...] = ("zstd", "lz4", "none")
+
+
+def check_compression(compression: str, where: str = "run log") -> str:
+    """``compression`` if it is one of :data:`COMPRESSIONS`, else :class:`LogError`
+    ``WHERE: VALUE: why`` (a run checks it before it starts)."""
+    if compression not in COMPRESSIONS:
+        raise LogError(
+            f"{where}: {str(compression)[:30]!r}: unknown compression (zstd, lz4 or none)"
+        )
+    return compression
 
 
 class RunLogWriter:
@@ -68,8 +80,7 @@ class RunLogWriter:
         fsync: bool = False,
         clock: Callable[[], int] = time.time_ns,
     ) -> None:
-        if compression != "none" and compression not in _COMPRESSION:
-            raise LogError(f"{path}: unknown compression {compression!r} (none, zstd, lz4)")
+        check_compression(compression, str(path))
         self.path = Path(path)
         self.header = make_header(header)
         self._durable = durable

@@ -74,7 +74,7 @@ import numpy as np
 from scipy import ndimage
 
 from hsslam.errors import WorldError
-from hsslam.world.grid import OccupancyGrid
+from hsslam.world.grid import MAX_RESOLUTION, MIN_RESOLUTION, OccupancyGrid
 from hsslam.world.mapio import DEFAULT_MAX_CELLS
 
 MIN_NODES = 4
@@ -629,6 +629,11 @@ def hse_layout(
     nodes = _integer("nodes", nodes, MIN_NODES)
     seed = _integer("seed", seed, 0)
     resolution = _positive("resolution", resolution)
+    if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
+        raise WorldError(
+            f"hse: option 'resolution': {resolution:g}: must be in [{MIN_RESOLUTION:g}, "
+            f"{MAX_RESOLUTION:g}] metres per cell (hsslam.world.grid)"
+        )
     street_width = _positive("street_width", street_width)
     roughness = _number("roughness", roughness)
     if not 0 <= roughness <= street_width:
@@ -647,12 +652,12 @@ def hse_layout(
             f"hse: option 'resolution'={resolution} gives streets {street_width / resolution:.3g}"
             f" cells wide (street_width={street_width}); at least {MIN_STREET_CELLS:g} needed"
         )
-    cells = _cells_per_side(size_m, resolution)
-    if cells > MAX_CELLS_PER_SIDE:
+    if size_m / resolution > MAX_CELLS_PER_SIDE:  # before ceil: 1e308 / 2 has no int
         raise WorldError(
-            f"hse: option 'size_m'={size_m} at resolution {resolution} gives {cells} cells a"
-            f" side; at most {MAX_CELLS_PER_SIDE} ({DEFAULT_MAX_CELLS} cells, the largest map"
-            " load_map reads); refused before allocating"
+            f"hse: option 'size_m'={size_m:g} at resolution {resolution:g} gives "
+            f"{size_m / resolution:.4g} cells a side; at most {MAX_CELLS_PER_SIDE} "
+            f"({DEFAULT_MAX_CELLS} cells, the largest map load_map reads); refused before "
+            "allocating"
         )
     wall = _wall(roughness, resolution)
     span = size_m - 2 * wall - street_width  # first to last street centre line
