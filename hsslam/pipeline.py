@@ -52,6 +52,7 @@ from hsslam.gvg import extract_gvg
 from hsslam.gvg.graph import GVG
 from hsslam.gvg.pieces import Piece, select_piece
 from hsslam.logs import RunLogWriter, file_sha256, read_run_log
+from hsslam.logs.topics import check_observation, check_traversal
 from hsslam.logs.writer import check_compression
 from hsslam.odometry import OdometryModel
 from hsslam.outdir import staged
@@ -480,8 +481,9 @@ def _replay(
     began = time.perf_counter()
     log = read_run_log(log_path)
     if log.header is None or log.start is None:
+        # The truncation message names the file itself.
         raise LogError(
-            f"{log_path}: {log.message or 'no header or start record'}; nothing to replay"
+            f"{log.message or f'{log_path}: no header or start record'}; nothing to replay"
         )
     if not log.traversals:
         raise LogError(
@@ -489,6 +491,9 @@ def _replay(
             f"{'; ' + log.message if log.truncated else ''}); nothing to replay"
         )
     source = str(log_path)
+    check_observation(log.start, f"{source}: start")
+    for t in log.traversals:  # all before the work starts
+        check_traversal(t, f"{source}: traversal {t.step}")
     ref = dict(log.header.world)
     if map_path is not None:
         if ref.get("kind") != "map":
@@ -501,7 +506,7 @@ def _replay(
         world = WorldSpec.from_reference(ref, source, base=Path(log_path).parent)
     grid, piece = world_piece(world)
     gvg = piece.gvg
-    params = RobotParams.from_dict(dict(log.header.robot))
+    params = _robot_of(dict(log.header.robot), source)
     if config is None:
         stored = log.header.extra.get("config")
         config = (
@@ -542,6 +547,21 @@ def _replay(
     if start_node < 0:
         start_node = piece.start_node
     return _finish(slam, done, start_node, grid, config, out, began, setup, ended)
+
+
+#: Robot fields a log must give: the encoders are integrated with the wheelbase and the
+#: odometry's covariance is the wheels' random error; no default describes another robot.
+LOG_ROBOT_FIELDS = ("wheelbase", "k_r", "k_l")
+
+
+def _robot_of(robot: dict[str, Any], source: str) -> RobotParams:
+    for name in LOG_ROBOT_FIELDS:
+        if name not in robot:
+            raise LogError(
+                f"{source}: header field 'robot.{name}': missing: a log must give the robot's "
+                f"{', '.join(LOG_ROBOT_FIELDS)} (no default describes another robot)"
+            )
+    return RobotParams.from_dict(robot)
 
 
 def _log_setup(what: str, gvg: GVG, params: RobotParams, uncertainty: Any) -> None:

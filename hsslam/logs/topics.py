@@ -20,6 +20,8 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from hsslam.errors import LogError
 from hsslam.logs.codec import decode_fields, encode_fields, free_to_json, json_schema
 from hsslam.logs.header import RunHeader
@@ -122,6 +124,53 @@ def decode_header(v: Any, where: str) -> RunHeader:
 
 def decode_observation(v: Any, where: str) -> Observation:
     return Observation(**decode_fields(v, Observation, where))
+
+
+def _bad(where: str, field: str, value: Any, why: str) -> LogError:
+    shown = " ".join(np.array2string(np.asarray(value), precision=3, threshold=4).split())[:40]
+    return LogError(f"{where}: field '{field}': {shown}: {why}")
+
+
+def check_observation(obs: Observation, where: str) -> None:
+    """Raise :class:`LogError` ``WHERE: field 'NAME': VALUE: why`` unless ``obs`` is what the
+    SLAM needs of an observation (the reader decodes any record of the right types; a replay
+    checks its meaning with this): a non-empty scan of ranges >= 0 (``inf`` for no
+    return), finite edge angles, one per degree."""
+    ranges = np.asarray(obs.scan.ranges, dtype=float)
+    if ranges.ndim != 1 or ranges.size == 0:
+        raise _bad(where, "scan.ranges", ranges, "must be a non-empty list of ranges")
+    if np.isnan(ranges).any() or (ranges < 0).any():
+        raise _bad(where, "scan.ranges", ranges, "ranges must be >= 0 metres (inf: no return)")
+    for name in ("angle_min", "angle_increment", "max_range"):
+        value = getattr(obs.scan, name)
+        if not np.isfinite(value) or (name != "angle_min" and value <= 0):
+            raise _bad(where, f"scan.{name}", value, "must be a finite number (> 0 but angle_min)")
+    angles = np.asarray(obs.edge_angles, dtype=float)
+    if angles.shape != (obs.degree,) or not np.isfinite(angles).all():
+        raise _bad(where, "edge_angles", angles, f"must be {obs.degree} finite angles (degree)")
+
+
+def check_traversal(t: Traversal, where: str) -> None:
+    """Raise :class:`LogError` (as :func:`check_observation`) unless ``t`` and its arrival
+    are what the SLAM needs of a traversal: finite odometry (x, y, theta), a symmetric
+    positive semi-definite 3 x 3 covariance, finite (N, 2) encoder steps, a length >= 0."""
+    odometry = np.asarray(t.odometry, dtype=float)
+    if odometry.shape != (3,) or not np.isfinite(odometry).all():
+        raise _bad(where, "odometry", odometry, "must be 3 finite numbers (x, y, theta)")
+    cov = np.asarray(t.covariance, dtype=float)
+    if cov.shape != (3, 3) or not np.isfinite(cov).all():
+        raise _bad(where, "covariance", cov, "must be a finite 3 x 3 matrix")
+    scale = max(float(np.abs(cov).max()), 1e-300)
+    if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12 * scale):
+        raise _bad(where, "covariance", cov, "must be symmetric")
+    if np.linalg.eigvalsh(cov).min() < -1e-9 * scale:
+        raise _bad(where, "covariance", cov, "must be positive semi-definite (a variance < 0)")
+    encoders = np.asarray(t.encoders, dtype=float)
+    if encoders.ndim != 2 or encoders.shape[1] != 2 or not np.isfinite(encoders).all():
+        raise _bad(where, "encoders", encoders, "must be finite (N, 2) wheel steps")
+    if not (np.isfinite(t.length) and t.length >= 0):
+        raise _bad(where, "length", t.length, "must be a finite distance >= 0 metres")
+    check_observation(t.arrival, f"{where}: arrival")
 
 
 def decode_truth(v: Any, where: str) -> tuple[int, TraversalTruth]:
