@@ -469,6 +469,20 @@ def _click_exceptions():
     return exceptions
 
 
+#: The longest error line the command prints (characters, ``hsslam: error: `` included).
+MAX_ERROR_LINE = 300
+
+
+def one_line(message: str, limit: int = MAX_ERROR_LINE - len("hsslam: error: ")) -> str:
+    """``message`` on one line (runs of whitespace, newlines too, made one space) and at most
+    ``limit`` characters, its middle elided: a value echoed from a hostile file stays short."""
+    text = " ".join(message.split())
+    if len(text) <= limit:
+        return text
+    half = (limit - 5) // 2
+    return f"{text[:half]} ... {text[len(text) - (limit - 5 - half) :]}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status.
 
@@ -479,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = app(args=argv, standalone_mode=False, prog_name="hsslam")
     except HSSLAMError as exc:
-        typer.echo(f"hsslam: error: {exc}", err=True)
+        typer.echo(f"hsslam: error: {one_line(str(exc))}", err=True)
         return 1
     except click.NoArgsIsHelpError as exc:
         typer.echo(exc.ctx.get_help() if exc.ctx else str(exc))
