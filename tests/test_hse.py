@@ -123,7 +123,10 @@ def test_layout_matches_render() -> None:
         ({"dead_end_fraction": float("nan")}, r"'dead_end_fraction' must be finite, got nan"),
         ({"pitch_m": 0.0}, r"'pitch_m' must be > 0, got 0\.0"),
         ({"size_m": 300.0}, r"'size_m'=300\.0 is too small for a 15 x 15 street lattice"),
-        ({"size_m": 1e6}, r"'size_m'=1e\+06 at resolution 2 gives 5e\+05 cells a side; at most 7745"),
+        (
+            {"size_m": 1e6},
+            r"'size_m'=1e\+06 at resolution 2 gives 5e\+05 cells a side; at most 7745",
+        ),
     ],
 )
 def test_bad_options_raise_one_line_world_error(kwargs: dict, match: str) -> None:
