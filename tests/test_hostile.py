@@ -17,6 +17,7 @@ import os
 import shutil
 import stat
 import struct
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -432,7 +433,9 @@ def test_hostile_input_is_one_line_exit_1_and_changes_nothing(case, tmp_path, ca
     ctx = Ctx(tmp_path, case.kind, sweep_dir)
     args = _args(case, ctx)  # builds the inputs (and any tampering with the earlier result)
     before = _snapshot(tmp_path)
-    code = main(args)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a warning would be a second line on stderr
+        code = main(args)
     out, err = capsys.readouterr()
     assert code == 1, (out, err)
     _check_message(err, case.expect)

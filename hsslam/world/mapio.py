@@ -17,6 +17,7 @@ The image's row 0 is the top of the map; the grid's row 0 is the bottom.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -140,22 +141,27 @@ def _read_image(
     if not image_path.exists():
         raise MapError(f"{yaml_path}: field 'image': file '{image_path.name}' not found")
     try:
-        with open_regular(image_path, MapError, "map image") as f, Image.open(f) as img:
-            width, height = img.size
-            if width * height > max_cells:
-                raise MapError(
-                    f"{image_path}: {width} x {height} = {width * height} cells exceeds the "
-                    f"limit of {max_cells} cells (max_cells)"
-                )
-            img.load()
-            alpha = None
-            if img.mode in ("RGBA", "LA", "PA"):
-                alpha = np.asarray(img.getchannel("A"), dtype=np.uint8)
-            if img.mode in ("I", "I;16", "I;16B", "I;16L", "F"):
-                raise MapError(f"{image_path}: image mode {img.mode} is not an 8-bit map image")
-            # "1" (bilevel) reads as booleans 0/1 (all black on the 0-255 scale): widen it.
-            converted = {"P": "RGB", "1": "L"}.get(img.mode)
-            pixels = np.asarray(img.convert(converted) if converted else img)
+        with warnings.catch_warnings():
+            # Pillow warns past its own pixel limit; max_cells below is the check (a warning
+            # would be a second line on stderr).
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            f = open_regular(image_path, MapError, "map image")
+            with f, Image.open(f) as img:
+                width, height = img.size
+                if width * height > max_cells:
+                    raise MapError(
+                        f"{image_path}: {width} x {height} = {width * height} cells exceeds the "
+                        f"limit of {max_cells} cells (max_cells)"
+                    )
+                img.load()
+                alpha = None
+                if img.mode in ("RGBA", "LA", "PA"):
+                    alpha = np.asarray(img.getchannel("A"), dtype=np.uint8)
+                if img.mode in ("I", "I;16", "I;16B", "I;16L", "F"):
+                    raise MapError(f"{image_path}: image mode {img.mode} is not an 8-bit map image")
+                # "1" (bilevel) reads as booleans 0/1 (all black on the 0-255 scale): widen it.
+                converted = {"P": "RGB", "1": "L"}.get(img.mode)
+                pixels = np.asarray(img.convert(converted) if converted else img)
     except Image.DecompressionBombError:
         # Pillow refuses an image past twice its own pixel limit while opening it, before
         # our check above can see its size: the same refusal, in our words.
