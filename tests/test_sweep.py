@@ -25,7 +25,12 @@ from PIL import Image
 from hsslam.config import SLAMConfig
 from hsslam.errors import ConfigError
 from hsslam.eval import SweepError, SweepRecord, SweepSpec, read_table, run_one, run_sweep
-from hsslam.eval.sweep_spec import parse_float_list, parse_strategies, parse_systematics
+from hsslam.eval.sweep_spec import (
+    parse_float_list,
+    parse_strategies,
+    parse_systematics,
+    run_key,
+)
 from hsslam.eval.sweep_stats import aggregate
 from hsslam.eval.sweep_table import (
     COLUMNS,
@@ -166,26 +171,35 @@ _text = st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=20)  
 _float = st.floats(allow_nan=True, allow_infinity=True)
 
 
+def _keyed(r: SweepRecord) -> SweepRecord:
+    """``r`` with the key of its own grid columns (what read_table requires)."""
+    return replace(
+        r, key=run_key(r.strategy, r.overrides, r.uncertainty, (r.E_d, r.E_b), r.seed_index)
+    )
+
+
 @st.composite
 def _records(draw):
-    return SweepRecord(
-        key=draw(_text),
-        strategy=draw(_text),
-        overrides=draw(_text),
-        uncertainty=draw(_float),
-        E_d=draw(_float),
-        E_b=draw(_float),
-        seed_index=draw(st.integers(0, 10**6)),
-        world_seed=draw(st.integers(0, 2**32 - 1)),
-        sim_seed=draw(st.integers(0, 2**32 - 1)),
-        blocks=draw(st.sampled_from(["varied", "identical"])),
-        layout=draw(st.sampled_from(["grid", "sparse"])),
-        status=draw(_text),
-        success_rate=draw(_float),
-        map_correct=draw(st.booleans()),
-        max_open_nodes=draw(st.integers(0, 10**4)),
-        open_nodes_after_new=json.dumps(draw(st.lists(st.integers(0, 500), max_size=30))),
-        wall_time_s=draw(_float),
+    return _keyed(
+        SweepRecord(
+            key="",
+            strategy=draw(_text),
+            overrides=draw(_text),
+            uncertainty=draw(_float),
+            E_d=draw(_float),
+            E_b=draw(_float),
+            seed_index=draw(st.integers(0, 10**6)),
+            world_seed=draw(st.integers(0, 2**32 - 1)),
+            sim_seed=draw(st.integers(0, 2**32 - 1)),
+            blocks=draw(st.sampled_from(["varied", "identical"])),
+            layout=draw(st.sampled_from(["grid", "sparse"])),
+            status=draw(_text),
+            success_rate=draw(_float),
+            map_correct=draw(st.booleans()),
+            max_open_nodes=draw(st.integers(0, 10**4)),
+            open_nodes_after_new=json.dumps(draw(st.lists(st.integers(0, 500), max_size=30))),
+            wall_time_s=draw(_float),
+        )
     )
 
 
@@ -216,16 +230,16 @@ def test_table_round_trip(tmp_path_factory, records):
 
 def test_partial_last_line_is_ignored_then_cut(tmp_path):
     path = tmp_path / "t.csv"
-    a = SweepRecord("a", "rnna", "{}", 0.1, 1.0, 1.0, 0, 1, 2, success_rate=1.0)
-    b = replace(a, key="b", seed_index=1)
+    a = _keyed(SweepRecord("", "rnna", "{}", 0.1, 1.0, 1.0, 0, 1, 2, success_rate=1.0))
+    b = _keyed(replace(a, seed_index=1))
     with TableAppender(path) as table:
         table.append(a)
     with open(path, "a") as f:  # a sweep killed in the middle of writing b's line
         f.write(format_row(b)[:25])
-    assert [r.key for r in read_table(path)] == ["a"]
+    assert [r.key for r in read_table(path)] == [a.key]
     with TableAppender(path) as table:
         table.append(b)
-    assert [r.key for r in read_table(path)] == ["a", "b"]
+    assert [r.key for r in read_table(path)] == [a.key, b.key]
     assert path.read_text().count("\n") == 3
 
 
@@ -234,8 +248,8 @@ def test_header_cut_while_written_is_rewritten(tmp_path):
     path.write_text(",".join(COLUMNS)[:30])
     assert read_table(path) == []
     with TableAppender(path) as table:
-        table.append(SweepRecord("a", "rnna", "{}", 0.1, 1.0, 1.0, 0, 1, 2))
-    assert [r.key for r in read_table(path)] == ["a"]
+        table.append(_keyed(SweepRecord("", "rnna", "{}", 0.1, 1.0, 1.0, 0, 1, 2)))
+    assert [r.key for r in read_table(path)] == ["rnna|{}|u=0.1|sys=1.0,1.0|seed=0"]
 
 
 def test_malformed_complete_row_names_the_line(tmp_path):
