@@ -289,14 +289,17 @@ def run_command(
     """Simulate a robot mapping a world with HS-SLAM; write OUT/summary.json, run.mcap, map.png,
     graph.g2o, trajectory.tum, associations.csv and config.yaml."""
     from hsslam.errors import ConfigError
+    from hsslam.logs.writer import check_compression
     from hsslam.pipeline import WorldSpec, run
-    from hsslam.robot.params import check_systematic, check_uncertainty
+    from hsslam.robot.params import check_seed, check_systematic, check_uncertainty
 
     if not (uncertainty >= 0 and uncertainty == uncertainty and uncertainty != float("inf")):
         raise ConfigError(
             f"option '--uncertainty': must be a finite number >= 0, got {uncertainty}"
         )
     check_uncertainty(uncertainty, "option '--uncertainty'")
+    check_seed(seed, "option '--seed'")
+    check_compression(log_compression, "option '--log-compression'")
     check_systematic(_parse_systematic(systematic), "option '--systematic'")
     _check_kinds(blocks, layout)
     cfg = _load_config(config, strategy=strategy, calibration=False if no_calibration else None)
@@ -466,6 +469,20 @@ def _click_exceptions():
     return exceptions
 
 
+#: The longest error line the command prints (characters, ``hsslam: error: `` included).
+MAX_ERROR_LINE = 300
+
+
+def one_line(message: str, limit: int = MAX_ERROR_LINE - len("hsslam: error: ")) -> str:
+    """``message`` on one line (runs of whitespace, newlines too, made one space) and at most
+    ``limit`` characters, its middle elided: a value echoed from a hostile file stays short."""
+    text = " ".join(message.split())
+    if len(text) <= limit:
+        return text
+    half = (limit - 5) // 2
+    return f"{text[:half]} ... {text[len(text) - (limit - 5 - half) :]}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status.
 
@@ -476,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = app(args=argv, standalone_mode=False, prog_name="hsslam")
     except HSSLAMError as exc:
-        typer.echo(f"hsslam: error: {exc}", err=True)
+        typer.echo(f"hsslam: error: {one_line(str(exc))}", err=True)
         return 1
     except click.NoArgsIsHelpError as exc:
         typer.echo(exc.ctx.get_help() if exc.ctx else str(exc))
