@@ -182,6 +182,12 @@ class AssociationConfig(_Section):
         11 of 12 runs (seeds 0-2, u = 0.02-0.2) map right, without it 7. Off by default: it
         adds interpretations everywhere, and of the identical-block sweep only u = 0.2 has been
         run with it (9 of 10, the same seed failing as without).
+    doubt_unique_scans
+        Multi-hypothesis, while no look-alike has been seen (``f``'s lower bound 0): keep "a
+        new place" as an interpretation beside a match whose scan passed, the match scored
+        with ``f``'s upper bound (:attr:`~hsslam.associate.novelty.NewPlaceModel.look_alike_upper`)
+        instead of taken as certain. Off: a passing scan is the same place until a look-alike
+        is seen.
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
@@ -219,6 +225,7 @@ class AssociationConfig(_Section):
     revival_pool: int = Field(64, ge=0, le=10_000)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = False
+    doubt_unique_scans: bool = False
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
     # false says plainly.

@@ -60,6 +60,9 @@ def test_look_alike_rate_is_a_lower_bound(n):
     assert every.active == (n >= 10)
     # All n passed: the 90 % lower bound solves p^n = 0.1.
     assert every.look_alike == pytest.approx(0.1 ** (1 / n), rel=1e-9)
+    # None passed: the 90 % upper bound solves (1 - p)^n = 0.1; all passed: it is 1.
+    assert model.look_alike_upper == pytest.approx(1.0 - 0.1 ** (1 / n), rel=1e-9)
+    assert every.look_alike_upper == 1.0 and NewPlaceModel().look_alike_upper == 1.0
 
 
 def test_look_alike_rate_of_a_warehouse_like_sample():

@@ -211,14 +211,14 @@ def test_an_arrival_visit_carries_the_headings_variance_into_its_factor():
 # --- Association: how the multi rule scores an arrival ------------------------------------
 
 
-def _scored(f_passes: int, scanned: bool, log_edge: float | None = None):
+def _scored(f_passes: int, scanned: bool, log_edge: float | None = None, **config):
     """The interpretations of an arrival in a two-node map where ``f_passes`` of 100 scan
     tests against certainly other places passed; with ``scanned`` node 1 passed MLDA with an
     odometry log-likelihood of -5."""
     from hsslam.associate import Decision
     from hsslam.associate.records import Hypothesis
 
-    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    parts = Parts(SLAMConfig(multi_hypothesis=True, **config))
     parts.association.new_place.record([True] * f_passes + [False] * (100 - f_passes))
     h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
     match = Hypothesis(1, Alignment(0.0, (0, 1, 2), 0.0), 1.0, 0.6, 1.0, -5.0)
@@ -242,6 +242,19 @@ def test_a_new_place_scores_the_same_whether_or_not_a_look_alike_passed():
 def test_where_scans_are_unique_a_passing_scan_is_no_new_place():
     _, _, scores, _ = _scored(0, scanned=True)
     assert scores == {1: -5.0}
+
+
+def test_doubting_unique_scans_keeps_the_new_place_at_the_upper_bound_of_f():
+    """0 of 100 tests passed: f's 90 % upper bound solves (1 - f)^100 = 0.1, and the match
+    earns -log of it (2.6 nats) beside "a new place"."""
+    parts, h, scores, log_new = _scored(0, scanned=True, doubt_unique_scans=True)
+    f_up = 1.0 - 0.1 ** (1 / 100)
+    assert parts.association.new_place.look_alike_upper == pytest.approx(f_up, rel=1e-9)
+    assert scores == {1: pytest.approx(-5.0 - math.log(f_up)), None: pytest.approx(log_new)}
+    # Once a look-alike is seen the lower bound rules, doubting or not.
+    _, _, seen, _ = _scored(30, scanned=True, doubt_unique_scans=True)
+    _, _, plain, _ = _scored(30, scanned=True)
+    assert seen == plain
 
 
 def test_the_edge_prior_scores_the_new_place():

@@ -83,6 +83,18 @@ class NewPlaceModel:
 
         return float(beta.ppf(0.1, self.passes, self.tests - self.passes + 1))
 
+    @property
+    def look_alike_upper(self) -> float:
+        """The one-sided 90 % Clopper-Pearson *upper* bound of ``f`` (1 before any test):
+        how common look-alikes may still be, given the tests so far."""
+        if self.tests == 0:
+            return 1.0
+        if self.passes == self.tests:
+            return 1.0
+        from scipy.stats import beta
+
+        return float(beta.ppf(0.9, self.passes + 1, self.tests - self.passes))
+
     def log_threshold(self, density: float) -> float:
         """``log(lambda * f)`` for a place density ``lambda`` (per m^2 per radian); ``-inf``
         (nothing rejected) while ``f`` is 0."""

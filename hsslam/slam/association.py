@@ -222,6 +222,8 @@ class Association:
             log_place += vacancy[1]
         new = log_place
         f = self.new_place.look_alike if self.cfg.scan_test else 1.0
+        if f <= 0.0 and matches and self.cfg.doubt_unique_scans:
+            f = self.new_place.look_alike_upper
         if f > 0.0:
             bonus = -math.log(f)
             matches = [replace(i, log_likelihood=i.log_likelihood + bonus) for i in matches]
