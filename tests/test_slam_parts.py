@@ -247,7 +247,7 @@ def test_where_scans_are_unique_a_passing_scan_is_no_new_place():
 def test_doubting_unique_scans_keeps_the_new_place_at_the_upper_bound_of_f():
     """0 of 100 tests passed: f's 90 % upper bound solves (1 - f)^100 = 0.1, and the match
     earns -log of it (2.6 nats) beside "a new place"."""
-    parts, h, scores, log_new = _scored(0, scanned=True, doubt_unique_scans=True)
+    parts, _, scores, log_new = _scored(0, scanned=True, doubt_unique_scans=True)
     f_up = 1.0 - 0.1 ** (1 / 100)
     assert parts.association.new_place.look_alike_upper == pytest.approx(f_up, rel=1e-9)
     assert scores == {1: pytest.approx(-5.0 - math.log(f_up)), None: pytest.approx(log_new)}
