@@ -252,6 +252,8 @@ class Association:
         """
         cfg = self.cfg
         f = self.new_place.look_alike if cfg.scan_test else 0.0
+        if f <= 0.0 and cfg.scan_test and cfg.doubt_unique_scans:
+            f = self.new_place.look_alike_upper  # as the matches are scored
         if f <= 0.0:
             return 0.0
         key = (signature.scan, heading)
