@@ -272,7 +272,7 @@ def run_command(
     config: Annotated[Path | None, typer.Option(help="SLAM config YAML.")] = None,
     size_m: Annotated[float, typer.Option(help="Generated world's edge (m).")] = 3700.0,
     nodes: Annotated[int, typer.Option(help="Generated world's meet nodes.")] = 240,
-    blocks: Blocks = "varied",
+    blocks: Blocks = "identical",
     layout: Layout = "grid",
     start: Annotated[
         str | None,
