@@ -186,8 +186,13 @@ class AssociationConfig(_Section):
         Multi-hypothesis, while no look-alike has been seen (``f``'s lower bound 0): keep "a
         new place" as an interpretation beside a match whose scan passed, the match scored
         with ``f``'s upper bound (:attr:`~hsslam.associate.novelty.NewPlaceModel.look_alike_upper`)
-        instead of taken as certain. Off: a passing scan is the same place until a look-alike
-        is seen.
+        instead of taken as certain, and a known move's scan term the same way. Identical
+        blocks at u = 0.3, seeds 0-2: 3 of 3 maps right with it, 1 of 3 without (a look-alike
+        taken for a revisit at the 67th arrival, after 0 of 21 scan tests against other places
+        had passed). Off by default: where scans are unique the upper bound falls only as
+        2.3 / tests, and the varied 100-node world at u = 0.2 forks 297 times and drives 711
+        arrivals with it, none and 443 without. Off: a passing scan is the same place until a
+        look-alike is seen.
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
