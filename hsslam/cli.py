@@ -104,6 +104,19 @@ Layout = Annotated[
 ]
 
 
+Associator = Annotated[
+    str | None,
+    typer.Option(
+        help="mlda, or robust: every deterministic candidate as a robust closure (default: "
+        "config's association.associator)."
+    ),
+]
+RobustKernelOption = Annotated[
+    str | None,
+    typer.Option(help="With --associator robust: dcs, gnc, switchable or pcm (default: config's)."),
+]
+
+
 def _check_kinds(blocks: str, layout: str) -> None:
     """Refuse an unknown ``--blocks`` or ``--layout`` before any work is done."""
     from hsslam.errors import ConfigError
@@ -285,6 +298,8 @@ def run_command(
     log_compression: Annotated[
         str, typer.Option(help="run.mcap chunk compression: zstd, lz4 or none.")
     ] = "zstd",
+    associator: Associator = None,
+    robust_kernel: RobustKernelOption = None,
 ) -> None:
     """Simulate a robot mapping a world with HS-SLAM; write OUT/summary.json, run.mcap, map.png,
     graph.g2o, trajectory.tum, associations.csv and config.yaml."""
@@ -299,7 +314,13 @@ def run_command(
     check_uncertainty(uncertainty, "option '--uncertainty'")
     check_systematic(_parse_systematic(systematic), "option '--systematic'")
     _check_kinds(blocks, layout)
-    cfg = _load_config(config, strategy=strategy, calibration=False if no_calibration else None)
+    cfg = _load_config(
+        config,
+        strategy=strategy,
+        calibration=False if no_calibration else None,
+        associator=associator,
+        robust_kernel=robust_kernel,
+    )
     world = WorldSpec(
         map=map_yaml,
         size_m=size_m,
@@ -333,13 +354,18 @@ def replay_command(
         Path | None, typer.Option("--map", help="The map the log was recorded in, if moved.")
     ] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    associator: Associator = None,
+    robust_kernel: RobustKernelOption = None,
 ) -> None:
     """Run the SLAM again on a recorded run, with its own or another config."""
     from hsslam.config import SLAMConfig
     from hsslam.pipeline import replay
 
     cfg = SLAMConfig.from_yaml(config) if config is not None else None
-    result = replay(log, config=cfg, out=out, map_path=map_yaml, progress=progress)
+    overrides = {"associator": associator, "robust_kernel": robust_kernel}
+    result = replay(
+        log, config=cfg, out=out, map_path=map_yaml, progress=progress, overrides=overrides
+    )
     _report(result, out)
 
 
@@ -393,6 +419,16 @@ def sweep_command(
     config: Annotated[Path | None, typer.Option(help="Base SLAM config YAML.")] = None,
     figures: Annotated[bool, typer.Option(help="Write the sweep figures.")] = True,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    associator: Annotated[
+        str | None,
+        typer.Option(help="Comma list of associators, mlda and robust (default: config's)."),
+    ] = None,
+    robust_kernel: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma list of kernels for robust: dcs, gnc, switchable, pcm (default: config's)."
+        ),
+    ] = None,
 ) -> None:
     """Monte Carlo sweep over strategies, uncertainties, systematic errors and seeds; write
     OUT/sweep.csv (resumable: a sweep started again skips its finished runs), OUT/sweep.json,
@@ -401,6 +437,7 @@ def sweep_command(
     from hsslam.eval.sweep import run_sweep
     from hsslam.eval.sweep_spec import (
         SweepSpec,
+        parse_associators,
         parse_float_list,
         parse_strategies,
         parse_systematics,
@@ -432,6 +469,7 @@ def sweep_command(
         root_seed=root_seed,
         world_seed=world_seed,
         config=cfg,
+        overrides=parse_associators(associator, robust_kernel),
     )
     result = run_sweep(
         spec,

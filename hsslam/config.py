@@ -180,6 +180,21 @@ class AssociationConfig(_Section):
         new node, counted ``ambiguous``).
     defer_ratio
         Likelihood ratio at which the single rule takes the likeliest of several.
+    associator
+        ``mlda`` (the layers above, then the single or the multi rule) or ``robust`` (every
+        deterministic candidate, the best ``robust_candidates`` by odometry, as a robust loop
+        closure that the optimiser keeps or drops: :mod:`hsslam.slam.robust`; one map
+        hypothesis, no odometry gate, no scan test).
+    robust_kernel
+        The robust back end: ``dcs`` (dynamic covariance scaling), ``gnc`` (graduated
+        non-convexity, truncated least squares), ``switchable`` (switchable constraints) or
+        ``pcm`` (pairwise consistency maximisation) (:mod:`hsslam.backend.robust`).
+    robust_candidates
+        Candidate closures offered per exploring arrival: the deterministic layer's
+        hypotheses with the smallest odometry ``d2``.
+    robust_tie_sigma
+        Position standard deviation (metres) of a closure's "the robot is at that node":
+        where the robot stops at a meet point, about a cell of the 2 m default world.
     """
 
     # Probabilities: p-value thresholds in (0, 1) ([0, 1) for the scan: 0 passes every scan).
@@ -213,6 +228,13 @@ class AssociationConfig(_Section):
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
     # false says plainly.
     defer_ratio: float = Field(100.0, gt=1.0, le=1e300)
+    associator: Literal["mlda", "robust"] = "mlda"
+    robust_kernel: Literal["dcs", "gnc", "switchable", "pcm"] = "dcs"
+    # [1, 64]: an arrival has a few open candidates with one or a few alignments each; each
+    # closure is a factor in every later optimisation.
+    robust_candidates: int = Field(3, ge=1, le=64)
+    # Metres in (0, 1000]: beyond a kilometre a closure constrains only the heading.
+    robust_tie_sigma: float = Field(2.0, gt=0.0, le=1000.0)
 
 
 class BackendConfig(_Section):

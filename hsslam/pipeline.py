@@ -35,7 +35,7 @@ import logging
 import math
 import platform
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -419,14 +419,16 @@ def replay(
     out: Path,
     map_path: Path | None = None,
     progress: bool = True,
+    overrides: Mapping[str, Any] | None = None,
 ) -> RunReport:
     """Feed the SLAM from a run log (the robot's recorded moves), with the log's config or
-    ``config``; a log cut short replays up to its last complete record and says so.
+    ``config`` (then ``overrides``, :meth:`SLAMConfig.with_overrides`, on top); a log cut
+    short replays up to its last complete record and says so.
 
     ``out`` is checked before the work starts (it may not be the log's own directory) and
     written atomically (see :mod:`hsslam.outdir`)."""
     with staged(out, "run", not_in=Path(log_path).parent) as stage:
-        result = _replay(log_path, config, stage, map_path, progress)
+        result = _replay(log_path, config, stage, map_path, progress, overrides or {})
     return replace(result, out=out)
 
 
@@ -436,6 +438,7 @@ def _replay(
     out: Path,
     map_path: Path | None,
     progress: bool,
+    overrides: Mapping[str, Any],
 ) -> RunReport:
     """:func:`replay`'s steps, writing into ``out`` (the staging directory)."""
     began = time.perf_counter()
@@ -465,6 +468,7 @@ def _replay(
             if stored
             else SLAMConfig()
         )
+    config = config.with_overrides(**overrides) if overrides else config
     slam = slam_for(params, config, grid.resolution)
     slam.observers.append(_Narrator(slam))
     _log_setup(f"replay of {log_path}", gvg, params, log.header.extra.get("uncertainty"))

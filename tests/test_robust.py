@@ -156,9 +156,34 @@ def test_pcm_finds_the_consistent_false_group_consistent():
     """The aliased group on its own is pairwise consistent, so only its size loses it."""
     scene = make_scene(3, n_random=0, consistent_false=3)
     group = scene.closures[scene.n_true :]
-    assert consistent_set(scene.trusted, scene.initial, group) == [0, 1, 2]
-    chosen = consistent_set(scene.trusted, scene.initial, scene.closures)
+    pairs_only = RobustSettings(pcm_odometry_check=False)
+    assert consistent_set(scene.trusted, scene.initial, group, pairs_only) == [0, 1, 2]
+    chosen = consistent_set(scene.trusted, scene.initial, scene.closures, pairs_only)
     assert chosen == list(range(scene.n_true))
+    # Against the odometry alone each of them is 10 m off: none is in a set.
+    assert consistent_set(scene.trusted, scene.initial, group) == []
+
+
+def test_pcm_without_the_odometry_check_keeps_a_lone_false_closure():
+    scene = make_scene(0, n_random=1)
+    false = scene.closures[scene.n_true :]
+    assert consistent_set(
+        scene.trusted, scene.initial, false, RobustSettings(pcm_odometry_check=False)
+    ) == [0]
+    assert consistent_set(scene.trusted, scene.initial, false) == []
+
+
+def test_pcm_pair_cache_gives_the_same_set_incrementally():
+    scene = make_scene(3, n_random=8, consistent_false=3)
+    cache: dict[tuple[int, int], bool] = {}
+    for n in range(4, len(scene.closures) + 1, 4):
+        consistent_set(scene.trusted, scene.initial, scene.closures[:n], pair_cache=cache)
+    closures = scene.closures
+    assert consistent_set(scene.trusted, scene.initial, closures, pair_cache=cache) == (
+        consistent_set(scene.trusted, scene.initial, closures)
+    )
+    n = len(closures)
+    assert len(cache) == n * (n - 1) // 2 + n
 
 
 def test_dcs_at_the_literature_phi_drops_true_closures_from_an_odometry_start():

@@ -11,7 +11,11 @@ with one of four kernels and says which closures it keeps:
   A closure's weight is gtsam's DCS weight ``s^2``, ``s = min(1, 2 phi / (phi + chi2))``.
 - ``gnc``: graduated non-convexity with a truncated least-squares cost (Yang et al., RA-L
   2020), gtsam's ``GncLMOptimizer``, the trusted factors as known inliers and the inlier
-  threshold at the chi-square bound; weights are GNC's (0 or 1 at convergence).
+  threshold at the chi-square bound. The weight is TLS's at the end of the graduation
+  (``mu`` to infinity): 1 when the closure's residual at GNC's solution is within the bound,
+  else 0. gtsam's GNC may stop on cost convergence with fractional weights (on an 800 m
+  world a true closure was left at 0.008 with a residual of 19.1 against a bound of 30.7);
+  its own weights would then drop a closure that its solution agrees with.
 - ``switchable``: switchable constraints (Suenderhauf and Protzel, IROS 2012, the Vertigo
   formulation): one switch variable ``s`` per closure with the prior ``s ~ N(1, Xi)`` and the
   closure's error scaled by the linear switch function, cost ``s^2 chi2 + (1 - s)^2 / Xi``.
@@ -79,12 +83,18 @@ class RobustSettings:
         ``phi' / (phi' + chi2)`` with ``phi' = 1 / Xi``, DCS's identity).
     max_iterations
         Levenberg-Marquardt iterations.
+    pcm_odometry_check
+        PCM: a closure must also agree with the trusted graph alone (the cycle it makes with
+        the trusted path between its two poses, within the bound) to be in a set, as
+        single-robot uses of PCM test. Without it a lone false closure is its own maximum
+        clique (the first arrival on a small generated world was taken for the start).
     """
 
     p: float = 0.99
     dcs_phi: float = 10.0
     switch_sigma: float = 0.1**0.5
     max_iterations: int = 100
+    pcm_odometry_check: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 < self.p < 1.0:
@@ -154,6 +164,8 @@ def optimize_robust(
     closures: Sequence[gtsam.BetweenFactorPose2],
     kernel: RobustKernel | str,
     settings: RobustSettings | None = None,
+    *,
+    pair_cache: dict[tuple[int, int], bool] | None = None,
 ) -> RobustResult:
     """Solve ``trusted`` plus the candidate ``closures`` with ``kernel``.
 
@@ -169,6 +181,9 @@ def optimize_robust(
         ``dcs``, ``gnc``, ``switchable`` or ``pcm``.
     settings
         Thresholds and kernel parameters (:class:`RobustSettings`).
+    pair_cache
+        PCM only: verdicts of closure pairs ``(k, l)`` (indices into ``closures``, ``k <
+        l``) already tested, reused and extended (see :func:`consistent_set`).
 
     Returns
     -------
@@ -177,14 +192,19 @@ def optimize_robust(
     """
     kernel = RobustKernel(kernel)
     settings = settings or RobustSettings()
-    solve = {
-        RobustKernel.DCS: _solve_dcs,
-        RobustKernel.GNC: _solve_gnc,
-        RobustKernel.SWITCHABLE: _solve_switchable,
-        RobustKernel.PCM: _solve_pcm,
-    }[kernel]
+    closures = list(closures)
     try:
-        weights, threshold, values = solve(trusted, initial, list(closures), settings)
+        if kernel is RobustKernel.PCM:
+            weights, threshold, values = _solve_pcm(
+                trusted, initial, closures, settings, pair_cache
+            )
+        else:
+            solve = {
+                RobustKernel.DCS: _solve_dcs,
+                RobustKernel.GNC: _solve_gnc,
+                RobustKernel.SWITCHABLE: _solve_switchable,
+            }[kernel]
+            weights, threshold, values = solve(trusted, initial, closures, settings)
     except RuntimeError as exc:
         raise BackendError(f"robust ({kernel.value}): gtsam failed: {exc}") from exc
     residuals = tuple(2.0 * float(c.error(values)) for c in closures)
@@ -230,8 +250,8 @@ def _solve_gnc(trusted, initial, closures, settings):
     optimizer = gtsam.GncLMOptimizer(graph, initial, params)
     optimizer.setInlierCostThresholdsAtProbability(settings.p)
     values = optimizer.optimize()
-    w = np.asarray(optimizer.getWeights(), dtype=float)
-    return [float(w[trusted.size() + k]) for k in range(len(closures))], 0.5, values
+    bound = settings.bound
+    return [1.0 if 2.0 * c.error(values) <= bound else 0.0 for c in closures], 0.5, values
 
 
 def switchable_factor(closure: gtsam.BetweenFactorPose2, switch: int) -> gtsam.CustomFactor:
@@ -276,8 +296,8 @@ def _solve_switchable(trusted, initial, closures, settings):
     return weights, 1.0 / (1.0 + xi * settings.bound), values
 
 
-def _solve_pcm(trusted, initial, closures, settings):
-    clique = consistent_set(trusted, initial, closures, settings)
+def _solve_pcm(trusted, initial, closures, settings, pair_cache=None):
+    clique = consistent_set(trusted, initial, closures, settings, pair_cache=pair_cache)
     graph = _with(trusted)
     for k in clique:
         graph.add(closures[k])
@@ -291,31 +311,52 @@ def consistent_set(
     initial: gtsam.Values,
     closures: Sequence[gtsam.BetweenFactorPose2],
     settings: RobustSettings | None = None,
+    *,
+    pair_cache: dict[tuple[int, int], bool] | None = None,
 ) -> list[int]:
     """PCM's choice: indices of the largest set of pairwise consistent closures (sorted).
 
     Two closures ``k = (a, b)`` and ``l = (c, d)`` are consistent when the cycle
     ``z_k^-1 * (x_a^-1 x_c) * z_l * (x_d^-1 x_b)`` closes: its Mahalanobis distance, with the
     poses' joint covariance under ``trusted`` alone and the two closures' covariances
-    (first order, numerical Jacobians), is within the chi-square bound. As in Mangelson et
-    al., no closure is tested against the trusted graph alone: only pairs are."""
+    (first order, numerical Jacobians), is within the chi-square bound. With
+    ``settings.pcm_odometry_check`` (the default) a closure must also be consistent with the
+    trusted graph alone (its residual against the trusted solution within the bound, with
+    the same covariances); Mangelson et al. test pairs only (their closures join the
+    graphs of two robots, which no trusted path connects).
+
+    ``pair_cache`` (closure index pairs ``(k, l)``, ``k < l``, to verdicts) makes it
+    incremental: a pair in it is not tested again, and every pair tested is put in it. A
+    verdict is then the one made against the trusted graph of its time (as incremental PCM
+    does); the caller clears the cache when old factors change."""
     settings = settings or RobustSettings()
     if not closures:
         return []
-    odo = _lm(_with(trusted), initial, settings.max_iterations)
-    keys = sorted({int(key) for c in closures for key in c.keys()})
-    marginals = gtsam.Marginals(_with(trusted), odo)
-    joint = marginals.jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix()
-    block = {key: n for n, key in enumerate(keys)}
-    pose = {key: odo.atPose2(key) for key in keys}
-    bound = settings.bound
-    alone = [k for k, c in enumerate(closures) if c.keys()[0] != c.keys()[1]]
+    cache = {} if pair_cache is None else pair_cache
+    check = settings.pcm_odometry_check
+    usable = [k for k, c in enumerate(closures) if c.keys()[0] != c.keys()[1]]
+    todo = [(k, m) for n, k in enumerate(usable) for m in usable[n + 1 :] if (k, m) not in cache]
+    if check:
+        todo += [(k, k) for k in usable if (k, k) not in cache]
+    if todo:
+        odo = _lm(_with(trusted), initial, settings.max_iterations)
+        tested = sorted({k for pair in todo for k in pair})
+        keys = sorted({int(key) for k in tested for key in closures[k].keys()})
+        marginals = gtsam.Marginals(_with(trusted), odo)
+        joint = marginals.jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix()
+        block = {key: n for n, key in enumerate(keys)}
+        pose = {key: odo.atPose2(key) for key in keys}
+        bound = settings.bound
+        for k, m in todo:
+            if k == m:
+                cache[(k, k)] = _single_d2(closures[k], pose, joint, block) <= bound
+            else:
+                cache[(k, m)] = _pair_d2(closures[k], closures[m], pose, joint, block) <= bound
+    if check:
+        usable = [k for k in usable if cache[(k, k)]]
     g = nx.Graph()
-    g.add_nodes_from(alone)
-    for n, k in enumerate(alone):
-        for other in alone[n + 1 :]:
-            if _pair_d2(closures[k], closures[other], pose, joint, block) <= bound:
-                g.add_edge(k, other)
+    g.add_nodes_from(usable)
+    g.add_edges_from((k, m) for n, k in enumerate(usable) for m in usable[n + 1 :] if cache[(k, m)])
     clique, _ = nx.max_weight_clique(g, weight=None)
     return sorted(clique)
 
@@ -343,6 +384,19 @@ def _numeric_d2(f, args: list[gtsam.Pose2], cov: np.ndarray) -> float:
     jac = np.column_stack(cols)
     s = jac @ cov @ jac.T
     return float(e @ np.linalg.solve(s, e))
+
+
+def _single_d2(c, pose, joint, block) -> float:
+    """The closure's Mahalanobis distance against the trusted solution."""
+    a, b = int(c.keys()[0]), int(c.keys()[1])
+
+    def err(xa, xb, z):
+        return gtsam.Pose2.Logmap(z.between(xa.between(xb)))
+
+    cov = np.zeros((9, 9))
+    cov[:6, :6] = _sub_cov(joint, block, [a, b])
+    cov[6:, 6:] = _covariance(c)
+    return _numeric_d2(err, [pose[a], pose[b], c.measured()], cov)
 
 
 def _pair_d2(ck, cl, pose, joint, block) -> float:

@@ -210,6 +210,7 @@ class RunReport:
                 "commits": r.hypotheses.commits,
                 "pruned": dict(r.hypotheses.pruned),
             },
+            **self._robust_summary(),
             "calibrations": [dict(vars(c)) for c in r.calibrations],
             "calibration": self._calibration_summary(),
             "odometry_model": {
@@ -227,6 +228,11 @@ class RunReport:
             "ground_truth": self.ground_truth,
             **self._note(),
         }
+
+    def _robust_summary(self) -> dict[str, Any]:
+        """``robust`` (the robust associator's closures, flips and CPU), only in its runs."""
+        robust = self.slam_report.robust
+        return {} if robust is None else {"robust": dict(vars(robust))}
 
     def _note(self) -> dict[str, str]:
         note = self.ground_truth_note

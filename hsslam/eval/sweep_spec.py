@@ -238,6 +238,42 @@ class SweepSpec:
             )
 
 
+ASSOCIATORS = ("mlda", "robust")
+ROBUST_KERNELS = ("dcs", "gnc", "switchable", "pcm")
+
+
+def parse_associators(associators: str | None, kernels: str | None) -> tuple[dict[str, str], ...]:
+    """The config overrides of ``--associator`` and ``--robust-kernel`` (comma lists): one
+    per associator, ``robust`` once per kernel; ``({},)`` when neither is given (the base
+    config's), and the kernels alone vary the base config's associator."""
+    if associators is None and kernels is None:
+        return ({},)
+    names = _names(associators, "--associator", ASSOCIATORS) if associators else None
+    kinds = _names(kernels, "--robust-kernel", ROBUST_KERNELS) if kernels else None
+    out: list[dict[str, str]] = []
+    for name in names or (None,):
+        if name == "mlda":
+            out.append({"associator": "mlda"})
+            continue
+        for kernel in kinds or (None,):
+            over = {} if name is None else {"associator": name}
+            out.append(over if kernel is None else {**over, "robust_kernel": kernel})
+    return tuple(out)
+
+
+def _names(text: str, option: str, allowed: tuple[str, ...]) -> tuple[str, ...]:
+    items = tuple(p.strip() for p in text.split(","))
+    for item in items:
+        if item not in allowed:
+            raise ConfigError(
+                f"option '{option}': unknown value {item!r} in {text!r} (one of "
+                f"{', '.join(allowed)})"
+            )
+    if len(set(items)) != len(items):
+        raise ConfigError(f"option '{option}': a value appears twice in {text!r}")
+    return items
+
+
 def parse_float_list(text: str, option: str, *, minimum: float = 0.0) -> tuple[float, ...]:
     """``"0,0.05,0.1"`` -> ``(0.0, 0.05, 0.1)``; values below ``minimum``, non-finite, empty
     items or duplicates raise :class:`ConfigError` naming ``option`` and the item."""

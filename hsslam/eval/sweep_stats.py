@@ -4,6 +4,7 @@ seed (strategy, overrides, uncertainty, systematic error)."""
 from __future__ import annotations
 
 import csv
+import json
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import astuple, dataclass, fields
@@ -41,6 +42,7 @@ class SweepGroup:
     travel_mean_km: float
     incomplete: int
     wall_time_mean_s: float
+    associator: str = "mlda"
 
 
 def aggregate(records: Iterable[SweepRecord]) -> list[SweepGroup]:
@@ -73,6 +75,7 @@ def _group(key: tuple[str, str, float, float, float], rows: Sequence[SweepRecord
         travel_mean_km=float(np.mean([r.travel_length_m for r in ok]) / 1000.0) if ok else np.nan,
         incomplete=sum(r.status != "complete" for r in rows),
         wall_time_mean_s=float(np.mean([r.wall_time_s for r in rows])),
+        associator=rows[0].associator,
     )
 
 
@@ -89,16 +92,21 @@ def write_groups(path: Path, groups: Sequence[SweepGroup]) -> Path:
 def format_groups(groups: Sequence[SweepGroup]) -> str:
     """A plain-text table of the groups (percentages, kilometres)."""
     head = (
-        f"{'strategy':<14}{'u':>6}{'runs':>6}{'success % mean':>16}{'min':>7}"
+        f"{'strategy':<14}{'associator':<18}{'u':>6}{'runs':>6}{'success % mean':>16}{'min':>7}"
         f"{'map ok':>8}{'clean %':>9}{'max open med':>14}{'max':>6}{'travel km':>11}{'stopped':>9}"
     )
     lines = [head]
     for g in groups:
-        name = g.strategy if g.overrides == "{}" else f"{g.strategy} {g.overrides}"
+        rest = {
+            k: v
+            for k, v in json.loads(g.overrides).items()
+            if k not in ("associator", "robust_kernel")
+        }
+        name = g.strategy if not rest else f"{g.strategy} {json.dumps(rest, sort_keys=True)}"
         if (g.E_d, g.E_b) != (1.0, 1.0):
             name += f" sys={g.E_d:g},{g.E_b:g}"
         lines.append(
-            f"{name:<14}{g.uncertainty:>6g}{g.runs:>6}{100 * g.success_mean:>16.1f}"
+            f"{name:<14}{g.associator:<18}{g.uncertainty:>6g}{g.runs:>6}{100 * g.success_mean:>16.1f}"
             f"{100 * g.success_min:>7.1f}{100 * g.map_correct:>7.0f}%{100 * g.clean_mean:>9.1f}{g.max_open_median:>14g}"
             f"{g.max_open_max:>6}{g.travel_mean_km:>11.1f}{g.incomplete:>9}"
         )

@@ -52,6 +52,8 @@ class SweepRecord:
     sim_seed: int
     blocks: str = "varied"
     layout: str = "grid"
+    #: ``mlda`` or ``robust:KERNEL`` (``association.associator`` and ``robust_kernel``).
+    associator: str = "mlda"
     status: str = "complete"
     gvg_nodes: int = 0
     gvg_edges: int = 0
@@ -165,7 +167,14 @@ def _spec_fields(spec: RunSpec) -> dict[str, Any]:
         "sim_seed": spec.sim_seed,
         "blocks": spec.blocks,
         "layout": spec.layout,
+        "associator": associator_label(spec),
     }
+
+
+def associator_label(spec: RunSpec) -> str:
+    """``mlda`` or ``robust:KERNEL``: the association of ``spec``'s config."""
+    a = spec.config().association
+    return "mlda" if a.associator == "mlda" else f"robust:{a.robust_kernel}"
 
 
 def _float(value: Any) -> float:
@@ -219,20 +228,34 @@ def read_table(path: Path) -> list[SweepRecord]:
     if not complete:
         return []
     lines = complete.split("\n")[:-1]  # "\n" only: str.splitlines also splits at U+2028
-    if lines[0] + "\n" != _header():
-        raise SweepError(
-            f"{path}: not a sweep table of this hsslam version (header {lines[0][:60]!r}...)"
-        )
+    columns = _columns_of(lines[0], path)
     records = []
     for number, row in enumerate(csv.reader(lines[1:]), start=2):
-        if len(row) != len(COLUMNS):
+        if len(row) != len(columns):
             raise SweepError(
-                f"{path}: line {number} has {len(row)} fields, expected {len(COLUMNS)}"
+                f"{path}: line {number} has {len(row)} fields, expected {len(columns)}"
             )
         source = f"{path}: line {number}"
-        values = {c: _parse(c, v, source) for c, v in zip(COLUMNS, row, strict=True)}
+        values = {c: _parse(c, v, source) for c, v in zip(columns, row, strict=True)}
         records.append(SweepRecord(**values))
     return records
+
+
+#: Columns added after tables were first written, with the value older rows mean.
+_ADDED_COLUMNS = {"associator": "mlda"}
+
+
+def _columns_of(header: str, path: Path) -> tuple[str, ...]:
+    """The columns of a table's header: this version's, or an older one's that lacks only
+    added columns (their rows take the defaults)."""
+    if header + "\n" == _header():
+        return COLUMNS
+    older = tuple(c for c in COLUMNS if c not in _ADDED_COLUMNS)
+    if header == ",".join(older):
+        return older
+    raise SweepError(
+        f"{path}: not a sweep table of this hsslam version (header {header[:60]!r}...)"
+    )
 
 
 def unique_by_key(records: Iterable[SweepRecord]) -> list[SweepRecord]:

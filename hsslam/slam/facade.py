@@ -9,6 +9,8 @@ ground truth (``Traversal.truth`` is left alone). Its parts, one job each:
 - :class:`~hsslam.slam.tracker.HypothesisTracker`: the live map hypotheses
   (:class:`~hsslam.slam.hypothesis.MapHypothesis`), advanced by
   :class:`~hsslam.slam.stepper.HypothesisStepper`;
+- :class:`~hsslam.slam.robust.RobustAssociator` (``association.associator: robust``):
+  every deterministic candidate as a robust closure, instead of MLDA;
 - :class:`~hsslam.slam.calibration.CalibrationSchedule`: when the PC-method re-estimates
   the odometry, after which every hypothesis re-integrates its factors.
 
@@ -40,6 +42,7 @@ from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.records import SLAMError, Visit
 from hsslam.slam.report import NewPlaceStats, SLAMReport
+from hsslam.slam.robust import RobustAssociator
 from hsslam.slam.separation import Separation
 from hsslam.slam.stepper import HypothesisStepper
 from hsslam.slam.tracker import HypothesisTracker
@@ -88,7 +91,14 @@ class HSSLAM:
             relinearize_skip=config.backend.relinearize_skip,
         )
         first = MapHypothesis.empty(graph_config, make_strategy(config.exploration.strategy.value))
-        stepper = HypothesisStepper(config, frontend, self.association, self.backend)
+        self.robust = (
+            RobustAssociator(config, frontend, self.association, self.backend)
+            if config.association.associator == "robust"
+            else None
+        )
+        stepper = HypothesisStepper(
+            config, frontend, self.association, self.backend, robust=self.robust
+        )
         self.hypotheses = HypothesisTracker(config, stepper, first)
         self.calibration = CalibrationSchedule(config, odometry.wheelbase)
         self.separation = Separation(
@@ -139,6 +149,8 @@ class HSSLAM:
                 self.odometry = model
                 for h in self.hypotheses.alive:
                     self.backend.reintegrate(h, self.odometry)
+                if self.robust is not None:
+                    self.robust.reintegrate(self.odometry)
         arrival = self.best.arrivals[-1]
         decision = self.best.last_decision if arrival.through_unexplored else None
         for observer in self.observers:
@@ -169,6 +181,7 @@ class HSSLAM:
             calibration_drops=tuple(self.calibration.drops),
             odometry=self.odometry,
             hypotheses=self.hypotheses.stats(),
+            robust=None if self.robust is None else self.robust.stats(),
         )
 
     # --- the best hypothesis, for plots, exports and analysis -------------------------------

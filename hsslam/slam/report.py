@@ -9,6 +9,7 @@ import numpy as np
 from hsslam.odometry import OdometryModel
 from hsslam.records import Arrival
 from hsslam.slam.records import Calibration, CalibrationDrop
+from hsslam.slam.robust import RobustStats
 from hsslam.slam.tracker import HypothesisStats
 
 
@@ -46,6 +47,8 @@ class SLAMReport:
     calibration_drops: tuple[CalibrationDrop, ...]
     odometry: OdometryModel
     hypotheses: HypothesisStats
+    #: The robust associator's account (``association.associator: robust``), else None.
+    robust: RobustStats | None = None
 
     @property
     def max_open_nodes(self) -> int:

@@ -32,6 +32,7 @@ from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.planarity import genus
 from hsslam.slam.records import SLAMError, Visit
+from hsslam.slam.robust import RobustAssociator
 
 
 @dataclass(frozen=True)
@@ -57,11 +58,14 @@ class HypothesisStepper:
         frontend: ArrivalFrontend,
         association: Association,
         backend: MapBackEnd,
+        robust: RobustAssociator | None = None,
     ) -> None:
         self.config = config
         self.frontend = frontend
         self.association = association
         self.backend = backend
+        #: The robust associator (``association.associator: robust``), else None.
+        self.robust = robust
         self.pruned: Counter[str] = Counter()
         self.forks = 0
 
@@ -84,7 +88,13 @@ class HypothesisStepper:
         depart_slot = visit.slot_of[t.slot]
         known = h.belief.neighbour(visit.node, depart_slot)
         if known is not None:
-            return self._known(h, _Move(t, visit, depart_slot, odo, cov), known, several)
+            out = self._known(h, _Move(t, visit, depart_slot, odo, cov), known, several)
+            if self.robust is not None:
+                self.robust.known(h, t, odo, cov)
+            return out
+        if self.robust is not None:
+            self.robust.explore(h, t, visit, depart_slot, odo, cov)
+            return [h]
         decision = self.association.decide(h, t, visit, depart_slot, odo, cov)
         if record:
             self.association.new_place.record(decision.far_scan)
