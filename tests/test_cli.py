@@ -81,9 +81,42 @@ def test_run_and_replay_commands(tmp_path, capsys):
     assert (tmp_path / "p" / "associations.csv").read_text() == first
 
 
+def test_run_and_replay_with_the_robust_associator(tmp_path, capsys):
+    args = ("run", "--size-m", 800, "--nodes", 20, "--seed", 1, "--uncertainty", 0.1)
+    robust = ("--associator", "robust", "--robust-kernel", "gnc", "--no-progress")
+    code, out, _ = _run(capsys, *args, *robust, "--out", tmp_path / "r")
+    assert code == 0 and "success 100.0 %" in out and "map correct" in out
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["config"]["association"]["associator"] == "robust"
+    assert summary["robust"]["kernel"] == "gnc" and summary["robust"]["kept"] == 15
+    # The replay takes the log's config and the options on top: DCS misses long loops.
+    code, out, _ = _run(
+        capsys,
+        "replay",
+        tmp_path / "r" / "run.mcap",
+        "--robust-kernel",
+        "dcs",
+        "--out",
+        tmp_path / "p",
+        "--no-progress",
+    )
+    assert code == 0
+    replayed = json.loads((tmp_path / "p" / "summary.json").read_text())
+    assert replayed["robust"]["kernel"] == "dcs"
+    assert replayed["associations"]["missed_match"] > 0
+
+
 @pytest.mark.parametrize(
     ("args", "code", "needle"),
     [
+        (("run", "--associator", "ml", "--out", "X"), 1, "field 'association.associator'"),
+        (
+            ("run", "--robust-kernel", "huber", "--out", "X"),
+            1,
+            "field 'association.robust_kernel'",
+        ),
+        (("sweep", "--associator", "mlda,x", "--out", "X"), 1, "option '--associator'"),
+        (("sweep", "--robust-kernel", "gnc,gnc", "--out", "X"), 1, "option '--robust-kernel'"),
         (("run", "--uncertainty", "-1", "--out", "X"), 1, "option '--uncertainty'"),
         (("run", "--uncertainty", "nan", "--out", "X"), 1, "option '--uncertainty'"),
         (("run", "--systematic", "1.02", "--out", "X"), 1, "option '--systematic'"),

@@ -25,7 +25,12 @@ from PIL import Image
 from hsslam.config import SLAMConfig
 from hsslam.errors import ConfigError
 from hsslam.eval import SweepError, SweepRecord, SweepSpec, read_table, run_one, run_sweep
-from hsslam.eval.sweep_spec import parse_float_list, parse_strategies, parse_systematics
+from hsslam.eval.sweep_spec import (
+    parse_associators,
+    parse_float_list,
+    parse_strategies,
+    parse_systematics,
+)
 from hsslam.eval.sweep_stats import aggregate
 from hsslam.eval.sweep_table import (
     COLUMNS,
@@ -495,3 +500,60 @@ def test_sweep_figures(serial_sweep, tmp_path):
                 assert img.width > 500 and img.height > 300
         else:
             assert "<svg" in p.read_text()[:500]
+
+
+def test_associators_and_kernels_are_config_overrides():
+    assert parse_associators(None, None) == ({},)
+    assert parse_associators("mlda,robust", "gnc,pcm") == (
+        {"associator": "mlda"},
+        {"associator": "robust", "robust_kernel": "gnc"},
+        {"associator": "robust", "robust_kernel": "pcm"},
+    )
+    assert parse_associators("robust", None) == ({"associator": "robust"},)
+    assert parse_associators(None, "dcs") == ({"robust_kernel": "dcs"},)
+    with pytest.raises(ConfigError, match="option '--associator': unknown value 'x'"):
+        parse_associators("x", None)
+
+
+def test_sweep_table_has_an_associator_column(tmp_path):
+    spec = SweepSpec(
+        strategies=("rnna",),
+        uncertainties=(0.1,),
+        seeds=1,
+        size_m=800.0,
+        nodes=20,
+        overrides=parse_associators("mlda,robust", "gnc"),
+    )
+    result = run_sweep(spec, tmp_path / "s", progress=False)
+    assert sorted(r.associator for r in result.records) == ["mlda", "robust:gnc"]
+    rows = list(csv.DictReader(open(tmp_path / "s" / "sweep.csv", newline="")))
+    assert sorted(r["associator"] for r in rows) == ["mlda", "robust:gnc"]
+    groups = aggregate(result.records)
+    assert [g.associator for g in groups] == ["mlda", "robust:gnc"]
+
+
+def test_a_table_written_before_the_associator_column_still_reads(tmp_path):
+    from hsslam.eval.sweep_table import COLUMNS, format_row
+
+    record = SweepRecord(
+        key="k",
+        strategy="rnna",
+        overrides="{}",
+        uncertainty=0.1,
+        E_d=1.0,
+        E_b=1.0,
+        seed_index=0,
+        world_seed=1,
+        sim_seed=2,
+        associator="mlda",
+    )
+    old = [c for c in COLUMNS if c != "associator"]
+    values = dict(zip(COLUMNS, next(csv.reader([format_row(record)])), strict=True))
+    path = tmp_path / "sweep.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(old)
+        w.writerow([values[c] for c in old])
+    (back,) = read_table(path)
+    assert back.associator == "mlda"
+    assert format_row(back) == format_row(record)  # NaN fields compare as text
