@@ -38,7 +38,7 @@ NESTED_KEYS = {
     "associations": ["correct", "false_match", "missed_match", "ambiguous"],
     "step_time_ms": ["median", "p95"],
     "new_place_test": ["far_scan_tests", "far_scan_passes", "look_alike", "rejections"],
-    "hypotheses": ["max_alive", "forks", "commits", "pruned"],
+    "hypotheses": ["max_alive", "forks", "commits", "pruned", "revivals"],
     "calibration": ["dropped_round_trips", "failed_calibrations", "reasons", "drops"],
     "odometry_model": ["E_d", "E_b", "k_r", "k_l"],
 }

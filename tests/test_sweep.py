@@ -575,7 +575,7 @@ def test_a_table_written_before_the_associator_column_still_reads(tmp_path):
     from hsslam.eval.sweep_table import COLUMNS, format_row
 
     record = SweepRecord(
-        key="k",
+        key=run_key("rnna", "{}", 0.1, (1.0, 1.0), 0),
         strategy="rnna",
         overrides="{}",
         uncertainty=0.1,
