@@ -645,6 +645,8 @@ def test_indeterminate_with_qr_too_restores_graph_and_names_node(monkeypatch):
 
 @settings(max_examples=25, deadline=None)
 @example(seed=42401008, tx=0.0, ty=0.0, tt=1.0)
+@example(seed=397, tx=0.0, ty=0.0, tt=1.0)  # iSAM2 settles only to ~2e-6 here (30-300 steps)
+@example(seed=397, tx=0.0, ty=1.0, tt=1.0)
 @given(
     seed=st.integers(min_value=0, max_value=2**32 - 1),
     tx=st.floats(min_value=-100.0, max_value=100.0),
@@ -673,14 +675,15 @@ def test_rigid_world_transform_moves_estimates_and_keeps_body_frame_quantities(s
     world = gtsam.Pose2(tx, ty, tt)
     for k in a.nodes():
         expected = world.compose(a.estimate(k))
-        assert b.estimate(k).equals(expected, 1e-6)
-    # The two estimates agree to 1e-6, so quantities linearised at them agree to ~1e-5.
+        assert b.estimate(k).equals(expected, 1e-5)
+    # iSAM2's Gauss-Newton steps settle to a few 1e-6 (seed 397: 2e-6 after 30, 100 or 300
+    # steps), so the estimates agree to 1e-5 and quantities linearised at them to ~1e-4.
     np.testing.assert_allclose(
-        a.joint_marginal(1, 4), b.joint_marginal(1, 4), rtol=1e-5, atol=1e-12
+        a.joint_marginal(1, 4), b.joint_marginal(1, 4), rtol=1e-4, atol=1e-12
     )
     z = gtsam.Pose2(*rng.uniform(-2.0, 2.0, size=3))
     assert a.mahalanobis_gate(2, 4, z, ODO_COV).d2 == pytest.approx(
-        b.mahalanobis_gate(2, 4, z, ODO_COV).d2, rel=1e-5
+        b.mahalanobis_gate(2, 4, z, ODO_COV).d2, rel=1e-4
     )
 
 
