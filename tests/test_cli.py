@@ -73,6 +73,9 @@ def test_run_and_replay_commands(tmp_path, capsys):
     args = ("run", "--size-m", 800, "--nodes", 30, "--uncertainty", 0.05, "--no-progress")
     code, out, _ = _run(capsys, *args, "--out", tmp_path / "r")
     assert code == 0 and "success 100.0 %" in out and "map correct" in out
+    # run's default world is the paper's kind: copies of one block
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["world"]["blocks"] == "identical"
     code, out, _ = _run(
         capsys, "replay", tmp_path / "r" / "run.mcap", "--out", tmp_path / "p", "--no-progress"
     )
