@@ -33,6 +33,7 @@ against a false match at association 124 without it.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -79,27 +80,31 @@ class NewPlaceModel:
         only reject matches where look-alikes are shown to be common, never on a guess."""
         if self.passes == 0:
             return 0.0
-        from scipy.stats import beta
-
-        return float(beta.ppf(0.1, self.passes, self.tests - self.passes + 1))
+        return _beta_ppf(0.1, self.passes, self.tests - self.passes + 1)
 
     @property
     def look_alike_upper(self) -> float:
         """The one-sided 90 % Clopper-Pearson *upper* bound of ``f`` (1 before any test):
         how common look-alikes may still be, given the tests so far."""
-        if self.tests == 0:
+        if self.passes >= self.tests:
             return 1.0
-        if self.passes == self.tests:
-            return 1.0
-        from scipy.stats import beta
-
-        return float(beta.ppf(0.9, self.passes + 1, self.tests - self.passes))
+        return _beta_ppf(0.9, self.passes + 1, self.tests - self.passes)
 
     def log_threshold(self, density: float) -> float:
         """``log(lambda * f)`` for a place density ``lambda`` (per m^2 per radian); ``-inf``
         (nothing rejected) while ``f`` is 0."""
         f = self.look_alike
         return math.log(density) + math.log(f) if f > 0.0 else -math.inf
+
+
+@functools.lru_cache(maxsize=256)
+def _beta_ppf(q: float, a: int, b: int) -> float:
+    """``scipy.stats.beta.ppf``, remembered: the bounds are read by every live hypothesis at
+    every arrival (some 50 reads a step with 16 alive, 90 us each) and change only when a test
+    is recorded."""
+    from scipy.stats import beta
+
+    return float(beta.ppf(q, a, b))
 
 
 def place_density(xy: np.ndarray, spacing: float) -> float | None:

@@ -221,9 +221,7 @@ class Association:
         if log_edge is not None and vacancy is not None and vacancy[0] is h:
             log_place += vacancy[1]
         new = log_place
-        f = self.new_place.look_alike if self.cfg.scan_test else 1.0
-        if f <= 0.0 and matches and self.cfg.doubt_unique_scans:
-            f = self.new_place.look_alike_upper
+        f = self._look_alike() if self.cfg.scan_test else 1.0
         if f > 0.0:
             bonus = -math.log(f)
             matches = [replace(i, log_likelihood=i.log_likelihood + bonus) for i in matches]
@@ -251,9 +249,7 @@ class Association:
         drove as a known move and earned nothing for.
         """
         cfg = self.cfg
-        f = self.new_place.look_alike if cfg.scan_test else 0.0
-        if f <= 0.0 and cfg.scan_test and cfg.doubt_unique_scans:
-            f = self.new_place.look_alike_upper  # as the matches are scored
+        f = self._look_alike() if cfg.scan_test else 0.0
         if f <= 0.0:
             return 0.0
         key = (signature.scan, heading)
@@ -268,6 +264,14 @@ class Association:
             near = score + math.log(p / cfg.gamma_s) if p > 0.0 else -math.inf
             return max(near, _clear_failure(cfg.gamma_s, f))
         return score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
+
+    def _look_alike(self) -> float:
+        """``f`` as matches and known moves are scored: the look-alike rate's lower bound, or
+        while it is 0 and ``doubt_unique_scans`` is on, its upper bound."""
+        f = self.new_place.look_alike
+        if f <= 0.0 and self.cfg.doubt_unique_scans:
+            return self.new_place.look_alike_upper
+        return f
 
     def _near_misses(self, decision: Decision) -> list[Interpretation]:
         """Matches that passed the odometry and narrowly failed the scan test

@@ -125,7 +125,7 @@ class HypothesisStepper:
                 f"arrival at known node {node} (degree {h.signatures[node].degree}) shows "
                 f"degree {t.arrival.degree}"
             )
-            if several or self.config.association.multi_hypothesis:
+            if self.config.association.multi_hypothesis:  # (several alive implies it)
                 # The tracker revives a pruned hypothesis, or ends the run with ``why``.
                 self.pruned["topology"] += 1
                 self.last_contradiction = why

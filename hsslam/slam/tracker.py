@@ -89,7 +89,7 @@ class HypothesisTracker:
         #: Whether the latest step revived pruned hypotheses (their factors then need the
         #: current odometry model: the facade re-integrates them).
         self.revived = False
-        self._pool: deque[_Grave] = deque(maxlen=config.association.revival_pool or None)
+        self._pool: deque[_Grave] = deque(maxlen=config.association.revival_pool)
         self._keep_pool = config.association.revival_pool > 0
         self._moves: list[_Move] = []  # the moves since the oldest grave's
         self._first_move = 0  # index of self._moves[0]
@@ -111,35 +111,35 @@ class HypothesisTracker:
         if self._keep_pool:
             self._moves.append(m)
         several = len(self.alive) > 1
-        children = self._advance(self.alive, m, several, record=True)
-        self.revived = False
-        if not children:
-            children = self._revive(move)
-            if not children:
+        kept, born = self._next(self.alive, m, record=True, bury=move)
+        self.revived = not kept
+        if not kept:
+            kept = self._revive(move)
+            if not kept:
                 raise SLAMError(
                     f"traversal {t.step}: every map hypothesis was contradicted by this arrival"
                     + (f" ({self.stepper.last_contradiction})" if not several else "")
                 )
-            self.revived = True
             self.revivals += 1
-            kept = children
-        else:
-            children.sort(key=lambda c: -c[0].score)
-            kept = self._prune(children, bury=move)
+            born = len(kept)
         if kept[0][1] != 0:
             kept[0][0].strategy.reset()
         self.alive = [h for h, _ in kept]
         self.max_alive = max(self.max_alive, len(self.alive))
         if len(self.alive) == 1:
-            self.commits += int(several or len(children) > 1)
+            self.commits += int(several or born > 1)
             self._offset += self.alive[0].score
             self.alive[0].score = 0.0
         self._forget()
 
-    def _advance(
-        self, alive: list[MapHypothesis], m: _Move, several: bool, *, record: bool
-    ) -> list[tuple[MapHypothesis, int]]:
-        """The children of ``alive`` by move ``m``, each with its parent's rank."""
+    def _next(
+        self, alive: list[MapHypothesis], m: _Move, *, record: bool, bury: int | None
+    ) -> tuple[list[tuple[MapHypothesis, int]], int]:
+        """``alive`` advanced by move ``m``, ranked and pruned (each child with its parent's
+        rank; empty when every one was contradicted), and how many children there were.
+        ``record``: the best one's far scan tests teach the look-alike rate; ``bury``: see
+        :meth:`_prune`."""
+        several = len(alive) > 1
         children: list[tuple[MapHypothesis, int]] = []
         for rank, h in enumerate(alive):
             h.flag = None
@@ -153,7 +153,10 @@ class HypothesisTracker:
                 log_edge=m.log_edge,
             )
             children.extend((child, rank) for child in kids)
-        return children
+        if not children:
+            return [], 0
+        children.sort(key=lambda c: -c[0].score)
+        return self._prune(children, bury=bury), len(children)
 
     def _revive(self, move: int) -> list[tuple[MapHypothesis, int]]:
         """Pruned hypotheses replayed up to ``move`` (inclusive), latest pruned first; empty
@@ -169,12 +172,9 @@ class HypothesisTracker:
             kept: list[tuple[MapHypothesis, int]] = [(h, 0) for h in alive]
             for k in range(start + 1, move + 1):
                 m = self._moves[k - self._first_move]
-                children = self._advance([h for h, _ in kept], m, len(kept) > 1, record=False)
-                if not children:
-                    kept = []
+                kept, _ = self._next([h for h, _ in kept], m, record=False, bury=None)
+                if not kept:
                     break
-                children.sort(key=lambda c: -c[0].score)
-                kept = self._prune(children, bury=None)
             if kept:
                 return [(h, 1) for h, _ in kept]  # rank 1: the best's plan is forgotten
         return []
