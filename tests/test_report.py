@@ -196,6 +196,12 @@ def test_the_sweep_record_reads_the_report(live):
     assert rec.open_nodes() == s["open_nodes_after_new"]
     assert json.loads(rec.versions) == s["versions"]
     assert rec.step_time_median_ms == s["step_time_ms"]["median"]
+    h = s["hypotheses"]
+    assert (rec.hypotheses_max_alive, rec.hypotheses_forks, rec.hypotheses_commits) == (
+        h["max_alive"], h["forks"], h["commits"],
+    )  # fmt: skip
+    assert rec.hypotheses_bound == h["pruned"].get("bound", 0)
+    assert rec.hypotheses_revivals == h["revivals"] and rec.hypotheses_max_alive >= 1
     no_truth = dataclasses.replace(live, metrics=None, travel_length_m=None,
                                    ground_truth_note="none here")  # fmt: skip
     with pytest.raises(SweepError, match="no ground truth \\(none here\\)"):

@@ -524,6 +524,9 @@ def test_aggregate_over_seeds(serial_sweep):
     assert g.travel_mean_km == pytest.approx(
         np.mean([r.travel_length_m for r in rows]) / 1000, rel=1e-12
     )
+    assert g.wall_time_median_s == pytest.approx(np.median([r.wall_time_s for r in rows]))
+    assert g.hypotheses_max_alive == max(r.hypotheses_max_alive for r in rows) >= 1
+    assert g.runs_revived == sum(r.hypotheses_revivals > 0 for r in rows)
 
 
 def test_sweep_figures(serial_sweep, tmp_path):
@@ -571,10 +574,8 @@ def test_sweep_table_has_an_associator_column(tmp_path):
     assert [g.associator for g in groups] == ["mlda", "robust:gnc"]
 
 
-def test_a_table_written_before_the_associator_column_still_reads(tmp_path):
-    from hsslam.eval.sweep_table import COLUMNS, format_row
-
-    record = SweepRecord(
+def _old_record():
+    return SweepRecord(
         key=run_key("rnna", "{}", 0.1, (1.0, 1.0), 0),
         strategy="rnna",
         overrides="{}",
@@ -586,13 +587,57 @@ def test_a_table_written_before_the_associator_column_still_reads(tmp_path):
         sim_seed=2,
         associator="mlda",
     )
-    old = [c for c in COLUMNS if c != "associator"]
+
+
+def _write_old_table(path, record, missing):
+    from hsslam.eval.sweep_table import COLUMNS, format_row
+
+    old = [c for c in COLUMNS if c not in missing]
     values = dict(zip(COLUMNS, next(csv.reader([format_row(record)])), strict=True))
-    path = tmp_path / "sweep.csv"
     with open(path, "w", newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(old)
         w.writerow([values[c] for c in old])
+
+
+_HYPOTHESES = ("hypotheses_max_alive", "hypotheses_forks", "hypotheses_commits",
+               "hypotheses_bound", "hypotheses_revivals")  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "missing", [("associator", *_HYPOTHESES), _HYPOTHESES], ids=["no-associator", "no-hypotheses"]
+)
+def test_a_table_written_before_added_columns_still_reads(tmp_path, missing):
+    from hsslam.eval.sweep_table import format_row
+
+    record = _old_record()
+    path = tmp_path / "sweep.csv"
+    _write_old_table(path, record, missing)
     (back,) = read_table(path)
-    assert back.associator == "mlda"
+    assert back.associator == "mlda" and back.hypotheses_max_alive == 0
     assert format_row(back) == format_row(record)  # NaN fields compare as text
+
+
+def test_a_header_missing_a_column_out_of_order_is_refused(tmp_path):
+    # Without the associator but with the hypothesis columns: no version wrote that.
+    path = tmp_path / "sweep.csv"
+    _write_old_table(path, _old_record(), ("associator",))
+    with pytest.raises(SweepError, match="not a sweep table of this hsslam version"):
+        read_table(path)
+
+
+def test_appending_to_an_older_table_rewrites_it_in_this_versions_columns(tmp_path):
+    from hsslam.eval.sweep_table import COLUMNS
+
+    path = tmp_path / "sweep.csv"
+    first = _old_record()
+    _write_old_table(path, first, ("associator", *_HYPOTHESES))
+    second = replace(
+        first, key=run_key("rnna", "{}", 0.1, (1.0, 1.0), 1), seed_index=1, hypotheses_forks=7
+    )
+    with TableAppender(path) as table:
+        table.append(second)
+    assert path.read_text().split("\n")[0] == ",".join(COLUMNS)
+    back = read_table(path)
+    assert [r.seed_index for r in back] == [0, 1]
+    assert [r.hypotheses_forks for r in back] == [0, 7]

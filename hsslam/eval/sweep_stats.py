@@ -43,6 +43,10 @@ class SweepGroup:
     incomplete: int
     wall_time_mean_s: float
     associator: str = "mlda"
+    wall_time_median_s: float = float("nan")
+    #: The most map hypotheses alive in any of the runs, and the runs that revived pruned ones.
+    hypotheses_max_alive: int = 0
+    runs_revived: int = 0
 
 
 def aggregate(records: Iterable[SweepRecord]) -> list[SweepGroup]:
@@ -76,6 +80,9 @@ def _group(key: tuple[str, str, float, float, float], rows: Sequence[SweepRecord
         incomplete=sum(r.status != "complete" for r in rows),
         wall_time_mean_s=float(np.mean([r.wall_time_s for r in rows])),
         associator=rows[0].associator,
+        wall_time_median_s=float(np.median([r.wall_time_s for r in rows])),
+        hypotheses_max_alive=max((r.hypotheses_max_alive for r in ok), default=0),
+        runs_revived=sum(r.hypotheses_revivals > 0 for r in ok),
     )
 
 
@@ -94,6 +101,7 @@ def format_groups(groups: Sequence[SweepGroup]) -> str:
     head = (
         f"{'strategy':<14}{'associator':<18}{'u':>6}{'runs':>6}{'success % mean':>16}{'min':>7}"
         f"{'map ok':>8}{'clean %':>9}{'max open med':>14}{'max':>6}{'travel km':>11}{'stopped':>9}"
+        f"{'hyp max':>9}{'revived':>9}{'wall med s':>12}"
     )
     lines = [head]
     for g in groups:
@@ -109,5 +117,6 @@ def format_groups(groups: Sequence[SweepGroup]) -> str:
             f"{name:<14}{g.associator:<18}{g.uncertainty:>6g}{g.runs:>6}{100 * g.success_mean:>16.1f}"
             f"{100 * g.success_min:>7.1f}{100 * g.map_correct:>7.0f}%{100 * g.clean_mean:>9.1f}{g.max_open_median:>14g}"
             f"{g.max_open_max:>6}{g.travel_mean_km:>11.1f}{g.incomplete:>9}"
+            f"{g.hypotheses_max_alive:>9}{g.runs_revived:>9}{g.wall_time_median_s:>12.0f}"
         )
     return "\n".join(lines)

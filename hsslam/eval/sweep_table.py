@@ -81,6 +81,13 @@ class SweepRecord:
     est_E_b: float = math.nan
     open_nodes_after_new: str = "[]"
     versions: str = "{}"
+    #: Multi-hypothesis association (``summary.json`` ``hypotheses``): the most alive at
+    #: once, forks, commits, hypotheses the bound dropped, and revivals of pruned ones.
+    hypotheses_max_alive: int = 0
+    hypotheses_forks: int = 0
+    hypotheses_commits: int = 0
+    hypotheses_bound: int = 0
+    hypotheses_revivals: int = 0
     wall_time_s: float = math.nan
     step_time_median_ms: float = math.nan
     step_time_p95_ms: float = math.nan
@@ -140,10 +147,25 @@ def record_from_report(spec: RunSpec, report: RunReport) -> SweepRecord:
         est_E_b=_float(s.odometry.systematic.E_b),
         open_nodes_after_new=json.dumps([int(v) for v in s.open_after_new]),
         versions=json.dumps(report.versions, sort_keys=True, separators=(",", ":")),
+        **_hypothesis_fields(s.hypotheses),
         wall_time_s=_float(report.wall_time_s),
         step_time_median_ms=_float(steps.median),
         step_time_p95_ms=_float(steps.p95),
     )
+
+
+def _hypothesis_fields(h: Any) -> dict[str, int]:
+    """The ``hypotheses_*`` columns of a run's :class:`~hsslam.slam.tracker.HypothesisStats`
+    (all 0 for a run without them: the single rule or the robust associator)."""
+    if h is None:
+        return {}
+    return {
+        "hypotheses_max_alive": int(h.max_alive),
+        "hypotheses_forks": int(h.forks),
+        "hypotheses_commits": int(h.commits),
+        "hypotheses_bound": int(h.pruned.get("bound", 0)),
+        "hypotheses_revivals": int(h.revivals),
+    }
 
 
 def _int_or(value: Any, default: int) -> int:
@@ -274,8 +296,23 @@ def _check_key(record: SweepRecord, source: str) -> None:
         )
 
 
-#: Columns added after tables were first written, with the value older rows mean.
-_ADDED_COLUMNS = {"associator": "mlda"}
+#: Columns added after tables were first written, newest last, one tuple per version that
+#: added some; an older table's rows take the fields' defaults (``associator`` ``mlda``, the
+#: hypothesis counts 0: a table written before they were recorded says nothing of them).
+_ADDED_COLUMNS: tuple[tuple[str, ...], ...] = (
+    ("associator",),
+    tuple(c for c in COLUMNS if c.startswith("hypotheses_")),
+)
+
+
+def _older_headers() -> dict[str, tuple[str, ...]]:
+    """The header of every older table version, with its columns."""
+    out = {}
+    for k in range(len(_ADDED_COLUMNS)):
+        missing = {c for added in _ADDED_COLUMNS[k:] for c in added}
+        cols = tuple(c for c in COLUMNS if c not in missing)
+        out[",".join(cols)] = cols
+    return out
 
 
 def _columns_of(header: str, path: Path) -> tuple[str, ...]:
@@ -283,12 +320,20 @@ def _columns_of(header: str, path: Path) -> tuple[str, ...]:
     added columns (their rows take the defaults)."""
     if header + "\n" == _header():
         return COLUMNS
-    older = tuple(c for c in COLUMNS if c not in _ADDED_COLUMNS)
-    if header == ",".join(older):
+    older = _older_headers().get(header)
+    if older is not None:
         return older
     raise SweepError(
         f"{path}: not a sweep table of this hsslam version (header {header[:60]!r}...)"
     )
+
+
+def is_current(path: Path) -> bool:
+    """Whether the table at ``path`` has this version's header (an older one is rewritten
+    in this version's columns before rows are appended: :class:`TableAppender`)."""
+    with open_regular(Path(path), SweepError, "sweep table") as f:
+        first = f.readline(1 << 16).decode("utf-8", "replace")
+    return first == _header()
 
 
 def unique_by_key(records: Iterable[SweepRecord]) -> list[SweepRecord]:
@@ -336,6 +381,10 @@ class TableAppender:
         self.path = Path(path)
         if self.path.exists():
             self._cut_partial_line()
+            if self.path.stat().st_size and not is_current(self.path):
+                # Rows of an older version: rewrite them in this version's columns first, so
+                # the rows appended below are read back under the header they were written to.
+                write_canonical(self.path, read_table(self.path))
         fresh = not self.path.exists() or self.path.stat().st_size == 0
         self._file = open(self.path, "a", encoding="utf-8", newline="")
         if fresh:
