@@ -521,6 +521,26 @@ def test_a_100_node_world_at_u_02_is_mapped_right():
     }
 
 
+@pytest.mark.slow
+def test_an_identical_block_world_at_u_02_keeps_its_decisions():
+    """Where every crossing of a kind looks the same the multi-hypothesis association does
+    the work (forks, commits, prunes), and a change meant to keep decisions can still move
+    them (one did, unnoticed, two stops back). This world (60 GVG nodes, the hook's) is cheap
+    enough to pin: the arrival and fork counts move with any decision."""
+    r = run(
+        WorldSpec(size_m=1500, nodes=60, seed=7, blocks="identical"),
+        uncertainty=0.2,
+        seed=7,
+        out=None,
+        progress=False,
+    )
+    s = r.summary
+    assert s["success_rate"] == 1.0 and s["map_correct"] is True
+    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, 385)
+    assert s["associations"]["correct"] == 108
+    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (453, 16)
+
+
 #: The shipped run's replay, ``(outcome, map_node)`` per arrival. Taken from the current code;
 #: it equals the output of b815adf, the last commit before the SLAM became a package of parts
 #: (replayed there and compared).
