@@ -1,6 +1,7 @@
 """The SLAM's parts one at a time, on hand-made maps that force each decision: the single rule's
 ``defer_ratio``, the chi-square undo of a closure, the arrival heading's variance in the gate,
-the multi-hypothesis tracker's forks, topology drops, commits and pruning; then an end-to-end
+the flags a known move outside the gate and a non-planar closure put on a hypothesis, the
+multi-hypothesis tracker's forks, topology drops, commits and pruning; then an end-to-end
 run and the shipped replay, whose decisions are pinned.
 
 The hand-made maps: node 0 (signature ``ANGLES_A``) at the origin and look-alike nodes
@@ -299,6 +300,60 @@ def test_a_known_move_among_several_hypotheses_scores_odometry_and_scan():
     s = ODO_COV + np.diag([0.0, 0.0, 2 * ANGLE_SIGMA**2 / 3])
     want = -0.5 * math.log(np.linalg.det(2 * math.pi * s)) - math.log(f)
     assert moved.score == pytest.approx(want, abs=1e-6)
+
+
+@pytest.mark.parametrize(("dy", "flag"), [(5.4, None), (5.7, "chi2")])
+def test_a_known_move_outside_the_gate_flags_its_hypothesis(dy, flag):
+    """A known move to node 1 (10 m east) whose odometry says ``(10, dy)``: the innovation is
+    ``dy`` across the 1 m sigma (the departure is node 0's first visit, whose heading is exact;
+    the arrival heading's variance turns about node 1 and adds nothing across), so ``d2`` is
+    29 at 5.4 m (p = 3e-6, inside the gate of ``gamma_o = 1e-6``, d2 < 30.7) and 32 at 5.7 m
+    (outside: the hypothesis is flagged ``chi2`` for the tracker to drop). With one hypothesis
+    alive the move is not tested at all."""
+    from scipy.stats import chi2
+
+    for several in (True, False):
+        parts, h, _, _ = _scored(30, scanned=False)
+        t = traversal(0, 0, obs(ANGLES_B, 0))
+        odo = np.array([10.0, dy, 0.0])
+        test = parts.frontend.odometry_test(h.graph, h.visit, odo, ODO_COV, 3)
+        gate = test.gate(1, Alignment(0.0, (0, 1, 2), 0.0))
+        (moved,) = parts.stepper.advance(h, t, odo, ODO_COV, several=several, record=False)
+        assert moved.arrivals[-1].outcome == "known" and moved.arrivals[-1].map_node == 1
+        assert moved.flag == (flag if several else None)
+    assert gate.d2 == pytest.approx(dy**2, rel=1e-6)
+    assert (gate.p_value <= parts.config.association.gamma_o) == (flag == "chi2")
+    assert gate.p_value == pytest.approx(chi2.sf(gate.d2, 3), rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("loop", "slots", "flag"),
+    [((0, 2), (1, 3), "planarity"), ((0, 1), (2, 3), None)],
+    ids=["interleaved", "nested"],
+)
+def test_a_closure_that_makes_the_map_non_planar_flags_its_fork(loop, slots, flag):
+    """A degree-4 node with a street that leaves by one slot and comes back by another (a
+    self-loop, ``loop``); the robot leaves by ``slots[0]`` and an interpretation says it came
+    back by ``slots[1]``. Two loops whose slots interleave (0-2 and 1-3) cannot be drawn in
+    the plane without crossing (genus 1): the fork is flagged ``planarity``; nested loops
+    (0-1, 2-3) are planar and the fork is clean. The parent is never changed."""
+    from hsslam.associate import Decision
+    from hsslam.slam import genus
+    from hsslam.slam.association import Interpretation
+
+    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    h = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
+    parts.backend.start(h, obs(ANGLES_C, None))
+    h.belief.link(0, loop[0], 0, loop[1], 10.0)
+    t = traversal(0, slots[0], obs(ANGLES_C, slots[1]))
+    move = _Move(t, h.visit, slots[0], np.zeros(3), ODO_COV)
+    back = Interpretation(0, Alignment(0.0, (0, 1, 2, 3), 0.0), -2.0)
+    child = parts.stepper._child(h, move, Decision("match", None), back)
+    assert child is not None and child is not h
+    assert child.belief.neighbour(0, slots[0]) == (0, slots[1])
+    assert genus(child.belief) == (1 if flag else 0)
+    assert child.flag == flag and child.score == -2.0
+    assert h.flag is None and h.belief.neighbour(0, slots[0]) is None
 
 
 def test_with_the_failure_floor_a_clearly_failed_scan_is_still_an_interpretation():
