@@ -36,6 +36,8 @@ from hsslam.robot.records import Observation, Scan
 
 SIGMA_ANGLE = 0.02
 TOL = angle_tolerance(SIGMA_ANGLE)
+#: The SLAM's thresholds (``AssociationConfig``): ``mlda`` has no defaults of its own.
+GAMMA = {"gamma_o": 1e-6, "gamma_s": 1e-3}
 HALF_PI = math.pi / 2
 
 # ------------------------------------------------------------------------------ helpers
@@ -512,7 +514,7 @@ def test_mlda_none_one_two_candidates():
     obs = t_node(rng, 0.5)
     sig_t = signature(T_SLOTS, scan=stored_scan(WORLDS["T"], rng))
     sig_plus = signature(PLUS_SLOTS, scan=stored_scan(WORLDS["plus"], rng))
-    kw = {"angle_tol": TOL, "sigma_range": 0.05}
+    kw = {"angle_tol": TOL, "sigma_range": 0.05, **GAMMA}
     # No candidate: new.
     d = mlda(obs, [], fake_odometry({}), **kw)
     assert (d.kind, d.match, d.counts["candidates"]) == ("new", None, 0)
@@ -558,7 +560,7 @@ def test_mlda_none_one_two_candidates():
 
 def test_mlda_scan_layer_rejects_other_geometry_and_odometry_picks_plus_heading():
     rng = np.random.default_rng(12)
-    kw = {"angle_tol": TOL, "sigma_range": 0.05}
+    kw = {"angle_tol": TOL, "sigma_range": 0.05, **GAMMA}
     obs = t_node(rng, -1.0)
     sig_closed = signature(T_SLOTS, scan=stored_scan(WORLDS["T_closed"], rng))
     d = mlda(obs, [Candidate(5, sig_closed)], fake_odometry({5: -1.0}), **kw)
@@ -611,6 +613,7 @@ def test_mlda_over_a_pose_graph():
         test,
         angle_tol=TOL,
         sigma_range=0.05,
+        **GAMMA,
     )
     assert d.kind == "match" and d.match[0] == 1
     assert d.counts["odometry"] == 1
@@ -622,7 +625,7 @@ def test_mlda_rejects_bad_thresholds_and_duplicates():
     obs = t_node(rng, 0.0)
     sig = signature(T_SLOTS)
     with pytest.raises(AssociationError, match="gamma_o"):
-        mlda(obs, [], fake_odometry({}), angle_tol=TOL, sigma_range=0.05, gamma_o=1.5)
+        mlda(obs, [], fake_odometry({}), angle_tol=TOL, sigma_range=0.05, gamma_o=1.5, gamma_s=0.0)
     with pytest.raises(AssociationError, match="distinct"):
         mlda(
             obs,
@@ -630,6 +633,7 @@ def test_mlda_rejects_bad_thresholds_and_duplicates():
             fake_odometry({}),
             angle_tol=TOL,
             sigma_range=0.05,
+            **GAMMA,
         )
 
 

@@ -272,7 +272,13 @@ def test_mlda_calls_prefetch_once_with_the_deterministic_survivors():
             return d2, p, math.nan
 
     recording = Recording()
-    kw = {"angle_tol": TOL, "sigma_range": 0.05, "use_scan": False}
+    kw = {
+        "angle_tol": TOL,
+        "sigma_range": 0.05,
+        "gamma_o": 1e-6,
+        "gamma_s": 1e-3,
+        "use_scan": False,
+    }
     plain = mlda(obs, cands, FunctionOdometryTest(odometry), **kw)
     fetched = mlda(obs, cands, recording, **kw)
     assert recording.calls[0] == ("prefetch", [2, 9])

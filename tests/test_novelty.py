@@ -20,7 +20,7 @@ from hsslam.associate.novelty import (
     place_density,
 )
 
-from .test_associate import PLUS_SLOTS, TOL, WORLDS, cast, observe, signature, stored_scan
+from .test_associate import GAMMA, PLUS_SLOTS, TOL, WORLDS, cast, observe, signature, stored_scan
 
 
 @given(
@@ -91,7 +91,7 @@ def test_new_place_test_removes_a_match_a_look_alike_explains_better():
             return 1e3, 0.0, -500.0
         return {6: (0.5, 0.9, 2.0), 7: (16.0, 1e-3, -6.0)}[node]
 
-    kw = {"angle_tol": TOL, "sigma_range": 0.05, "gamma_o": 1e-6}
+    kw = {"angle_tol": TOL, "sigma_range": 0.05, **GAMMA}
     cands = [Candidate(6, sig), Candidate(7, sig)]
     assert mlda(obs, cands, odo, **kw).kind == "ambiguous"
     d = mlda(obs, cands, odo, log_new_place=-3.0, **kw)
@@ -121,7 +121,7 @@ def test_far_hypotheses_are_scan_tested_and_reported():
             return (0.5, 0.9, 0.0) if off < 0.1 else (FAR_D2 + 1.0, 0.0, -60.0)
         return (FAR_D2 + 1.0 + 100.0 * off, 0.0, -60.0)  # node 7: far in every heading
 
-    kw = {"angle_tol": TOL, "sigma_range": 0.05}
+    kw = {"angle_tol": TOL, "sigma_range": 0.05, **GAMMA}
     d = mlda(obs, [Candidate(6, sig)], odo, far_scan_tests=2, **kw)
     assert d.kind == "match" and d.far_scan == ()
     both = [Candidate(6, sig), Candidate(7, sig)]
@@ -207,7 +207,7 @@ def test_scan_cache_gives_the_same_decision_without_testing_again(monkeypatch):
     rng = np.random.default_rng(23)
     obs, sig = _plus_case(rng)
     odo = FunctionOdometryTest(lambda n, a: (0.5, 0.9, 2.0))  # every heading passes the gate
-    kw = {"angle_tol": TOL, "sigma_range": 0.05}
+    kw = {"angle_tol": TOL, "sigma_range": 0.05, **GAMMA}
     cands = [Candidate(6, sig), Candidate(7, sig)]
     calls = []
     real = mlda_module.scan_probability

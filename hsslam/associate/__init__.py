@@ -32,7 +32,7 @@ from hsslam.associate.deterministic import (
     deterministic_alignments,
     heading_variance,
 )
-from hsslam.associate.mlda import DEFAULT_GAMMA_O, DEFAULT_GAMMA_S, mlda
+from hsslam.associate.mlda import mlda
 from hsslam.associate.odometry import (
     FunctionOdometryTest,
     GraphOdometryTest,
@@ -52,8 +52,6 @@ from hsslam.associate.records import (
 from hsslam.associate.scan import ScanTest, scan_probability, scan_test
 
 __all__ = [
-    "DEFAULT_GAMMA_O",
-    "DEFAULT_GAMMA_S",
     "DEFAULT_N_SIGMA",
     "Alignment",
     "AssociationError",

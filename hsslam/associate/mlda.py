@@ -16,16 +16,16 @@ Thresholds. A true closure is rejected by the odometry layer with probability ``
 (if the covariances are right), which creates a duplicate node and breaks the map; a wrong
 candidate is accepted when it falls inside the gate ``d2 < chi2.isf(gamma_o, 3)``. At the
 paper's scale (about 240 closures per run) ``gamma_o = 0.01`` would miss about 2.4 closures per
-run, while going from 0.01 to 1e-4 only widens the gate from 3.4 to 4.6 sigma. So the default is
-``gamma_o = 1e-4`` here (0.02 expected misses per run, and some margin for first-order
-covariances at 20 % odometry noise being too small); the SLAM uses ``SLAMConfig.association.gamma_o =
-1e-6`` (about 400 closures per default run). Wrong candidates that then pass are reported as
-ambiguous; the SLAM (:mod:`hsslam.slam`) keeps every interpretation that passed the scan
+run, while going from 0.01 to 1e-6 only widens the gate from 3.4 to 5.5 sigma; at 20 % odometry
+noise first-order covariances are also too small. The thresholds are the caller's, with no
+default here: the SLAM passes ``SLAMConfig.association``'s, the one place they are set (a
+default of 1e-4 here once stood beside the config's 1e-6). ``gamma_o = 1e-6`` there (see
+:class:`hsslam.config.AssociationConfig` for why). Wrong candidates that then pass are reported
+as ambiguous; the SLAM (:mod:`hsslam.slam`) keeps every interpretation that passed the scan
 layer (``Decision.scanned``) as a map hypothesis of its own, or, with multi-hypothesis
 association off, takes the likeliest when it is ``defer_ratio`` times likelier than the
-runner-up. The scan
-layer mainly removes geometrically different nodes, and its model (a fitted offset, 5 %
-trimming) is rougher than the odometry's, so ``gamma_s = 1e-3``.
+runner-up. The scan layer mainly removes geometrically different nodes, and its model (a fitted
+offset, 5 % trimming) is rougher than the odometry's, so the config's ``gamma_s`` is 1e-3.
 
 The function is pure: it reads the candidates and calls ``odometry`` (which may read the
 backend and cache what it read), and changes nothing else.
@@ -42,9 +42,6 @@ from hsslam.associate.odometry import OdometryTest
 from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
 from hsslam.associate.scan import scan_probability
 from hsslam.robot.records import Observation, Scan
-
-DEFAULT_GAMMA_O = 1e-4
-DEFAULT_GAMMA_S = 1e-3
 
 
 def _probability(name: str, value: float) -> float:
@@ -148,8 +145,8 @@ def mlda(
     *,
     angle_tol: float,
     sigma_range: float,
-    gamma_o: float = DEFAULT_GAMMA_O,
-    gamma_s: float = DEFAULT_GAMMA_S,
+    gamma_o: float,
+    gamma_s: float,
     sigma_offset: float = 0.25,
     sigma_heading: float = 0.05,
     use_scan: bool = True,
