@@ -26,7 +26,7 @@ from hsslam.associate import (
     heading_variance,
     local_to_additive,
     mlda,
-    odometry_probability,
+    odometry_gate,
     relative_measurement,
     scan_test,
 )
@@ -300,8 +300,9 @@ def test_odometry_test_matches_brute_force_sampling():
     pred = xi.between(xj)
     z = pred.compose(gtsam.Pose2(0.6, -0.4, 0.03))
     r = np.diag([0.04, 0.03, 0.0004])
-    d2, p = odometry_probability(g, i, j, z, r)
-    assert p == pytest.approx(chi2.sf(d2, 3), rel=1e-12)
+    gate = odometry_gate(g, i, j, z, r)
+    d2 = gate.d2
+    assert gate.p_value == pytest.approx(chi2.sf(d2, 3), rel=1e-12)
     # Brute force: sample the two poses from the joint marginal (body-frame perturbations)
     # and the measurement from R, and take the innovations' sample covariance.
     rng = np.random.default_rng(4)
@@ -326,7 +327,7 @@ def test_odometry_test_matches_brute_force_sampling():
     assert d2 == pytest.approx(d2_brute, rel=0.05)
     assert d2 > 3.0  # a real, non-trivial distance
     # Self-loop: the prediction is the identity, only R counts.
-    d2_self, _ = odometry_probability(g, 2, 2, gtsam.Pose2(0.2, 0.0, 0.0), r)
+    d2_self = odometry_gate(g, 2, 2, gtsam.Pose2(0.2, 0.0, 0.0), r).d2
     assert d2_self == pytest.approx(0.2**2 / 0.04, rel=1e-6)
 
 

@@ -39,7 +39,7 @@ from hsslam.associate.odometry import (
     OdometryTest,
     gaussian_log_likelihood,
     innovation_log_likelihood,
-    odometry_probability,
+    odometry_gate,
 )
 from hsslam.associate.records import (
     Alignment,
@@ -72,7 +72,7 @@ __all__ = [
     "innovation_log_likelihood",
     "local_to_additive",
     "mlda",
-    "odometry_probability",
+    "odometry_gate",
     "relative_measurement",
     "scan_probability",
     "scan_test",

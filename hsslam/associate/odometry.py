@@ -8,6 +8,13 @@ survival function of ``d2``. This module adds the self-loop case (``i == j``, wh
 prediction is the identity with no uncertainty) and the :class:`OdometryTest` protocol that
 :func:`hsslam.associate.mlda` consumes, with its implementation over the pose graph
 (:class:`GraphOdometryTest`, closed over one traversal) and an adapter for plain functions.
+
+One gate, in layers that each add one thing: :func:`hsslam.backend.mahalanobis_gate` computes
+it from two estimates and a joint marginal (the only implementation);
+:meth:`PoseGraph.mahalanobis_gate` asks the graph for that marginal; :func:`odometry_gate` adds
+the self-loop and a marginal prefetched for many candidates; :meth:`GraphOdometryTest.gate`
+(what the SLAM calls, through MLDA and for known moves) builds ``z`` and ``R`` from the
+traversal and an alignment.
 """
 
 from __future__ import annotations
@@ -98,19 +105,6 @@ def odometry_gate(
     if joint is None:
         return graph.mahalanobis_gate(i, j, z, cov)
     return mahalanobis_gate(graph.estimate(i), graph.estimate(j), joint, z, cov)
-
-
-def odometry_probability(
-    graph: PoseGraph,
-    i: int,
-    j: int,
-    z: gtsam.Pose2,
-    cov: np.ndarray,
-    joint: np.ndarray | None = None,
-) -> tuple[float, float]:
-    """Squared Mahalanobis distance and chi-square(3) p-value of :func:`odometry_gate`."""
-    gate = odometry_gate(graph, i, j, z, cov, joint)
-    return gate.d2, gate.p_value
 
 
 @dataclass(frozen=True, eq=False)
