@@ -177,11 +177,14 @@ class AssociationConfig(_Section):
         odometry and failed the scan test by more than the near-miss margin is still an
         interpretation, and a known move whose scan fails is scored the same way, at the
         likelihood ratio of a clear failure, ``log(gamma_s / (1 - f))`` (the same place fails
-        the test with probability ``gamma_s``, another place with ``1 - f``). On warehouse032
-        every traced failure was a true revisit whose scan failed (p = 2e-10, p = 0); with it
-        11 of 12 runs (seeds 0-2, u = 0.02-0.2) map right, without it 7. Off by default: it
-        adds interpretations everywhere, and of the identical-block sweep only u = 0.2 has been
-        run with it (9 of 10, the same seed failing as without).
+        the test with probability ``gamma_s``, another place with ``1 - f``): a failed scan
+        is evidence against a revisit, not a veto. On warehouse032 every traced failure
+        without it was a true revisit whose scan failed (p = 2e-10, p = 0), which left "a new
+        place" the only interpretation: a duplicate node nothing later could undo. On by
+        default: warehouse032 (the sweep's seeds 0-2, u = 0.02-0.2) maps right on 10 of 12
+        with it (all 9 at u = 0.02-0.1), 7 of 12 without (an earlier version); identical
+        blocks 10 of 10 at u = 0.05 and 0.1 both ways. Where scans are
+        unique (``f = 0``) it does nothing. False: a failed scan rules a match out.
     doubt_unique_scans
         Multi-hypothesis, while no look-alike has been seen (``f``'s lower bound 0): keep "a
         new place" as an interpretation beside a match whose scan passed, the match scored
@@ -244,7 +247,7 @@ class AssociationConfig(_Section):
     # [0, 10 000]: each pruned hypothesis kept holds its pose graph.
     revival_pool: int = Field(64, ge=0, le=10_000)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
-    scan_failure_floor: bool = False
+    scan_failure_floor: bool = True
     doubt_unique_scans: bool = False
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous

@@ -201,22 +201,29 @@ def test_no_random_error_still_maps_the_world():
     assert result.summary["success_rate"] == 1.0 and result.summary["map_correct"]
 
 
-def test_a_broken_run_stops_and_reports_its_first_wrong_association():
+@pytest.mark.parametrize(
+    ("floor", "why"),
+    [(True, "traversal "), (False, "the map grew past 1.5")],
+    ids=["contradicted", "map-growth"],
+)
+def test_a_broken_run_stops_and_reports_its_first_wrong_association(floor, why):
     """An unknown systematic error with the PC-method off breaks the small world at u = 0.2:
-    the run stops once the map holds 1.5 x the world's nodes, and the summary points at the
-    first association that was not correct."""
+    the run stops (with the scan failure floor, when an arrival contradicts every map
+    hypothesis and no pruned one survives; without it, once the map holds 1.5 x the world's
+    nodes), and the summary points at the first association that was not correct."""
     r = run(
         SMALL,
         uncertainty=0.2,
         seed=0,
         systematic=(1.02, 1.05),
-        config=SLAMConfig(calibration=False),
+        config=SLAMConfig(calibration=False, scan_failure_floor=floor),
         out=None,
         progress=False,
     )
     s = r.summary
-    assert s["status"].startswith("diverged: the map grew past 1.5")
-    assert s["mapped_nodes"] > 1.5 * s["gvg_nodes"] and not s["map_correct"]
+    assert s["status"].startswith("diverged: " + why)
+    assert floor == ("every map hypothesis was contradicted" in s["status"])
+    assert s["mapped_nodes"] > s["gvg_nodes"] and not s["map_correct"]
     judged = [v for v in r.metrics.outcomes if v != "known"]
     k = s["first_error_association"]
     assert k is not None and judged[k] != "correct" and set(judged[:k]) == {"correct"}

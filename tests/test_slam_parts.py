@@ -267,10 +267,11 @@ def test_the_edge_prior_scores_the_new_place():
 def test_a_known_move_earns_the_scan_term_a_match_earns():
     """An arrival that a hypothesis says is mapped node 1 (a known move) repeats node 1's scan
     as a match would: ``-log f`` when the scan passes, ``log(p / gamma_s)`` less (down to the
-    near-miss floor) when it fails, nothing where scans are unique."""
+    near-miss floor) when it fails, nothing where scans are unique. (Without the failure
+    floor; with it, see the next test.)"""
     from hsslam.associate import NodeSignature
 
-    parts, h, _, _ = _scored(30, scanned=False)
+    parts, h, _, _ = _scored(30, scanned=False, scan_failure_floor=False)
     f = parts.association.new_place.look_alike
     arrival = obs(ANGLES_B, 0)
     assert parts.association.known_scan(arrival, h.signatures[1], 0.0) == pytest.approx(
@@ -285,6 +286,27 @@ def test_a_known_move_earns_the_scan_term_a_match_earns():
     )
     unique, h2, _, _ = _scored(0, scanned=False)
     assert unique.association.known_scan(arrival, h2.signatures[1], 0.0) == 0.0
+
+
+def test_with_the_failure_floor_a_known_moves_failed_scan_scores_a_clear_failure():
+    """The default ``scan_failure_floor``: a known move whose scan fails outright scores the
+    likelihood ratio of a clear failure, ``log(gamma_s / (1 - f))`` (the same place fails with
+    probability ``gamma_s``, another with ``1 - f``), not ``-log f`` plus the near-miss floor."""
+    from hsslam.associate import NodeSignature
+
+    parts, h, _, _ = _scored(30, scanned=False)
+    assert parts.config.association.scan_failure_floor
+    f = parts.association.new_place.look_alike
+    arrival = obs(ANGLES_B, 0)
+    other = Scan(np.full(16, 8.0), -math.pi, 2 * math.pi / 16, 10.0)
+    unlike = NodeSignature(np.array(ANGLES_B), "meet", other)
+    gamma_s = parts.config.association.gamma_s
+    assert parts.association.known_scan(arrival, unlike, 0.0) == pytest.approx(
+        math.log(gamma_s / (1 - f)), rel=1e-12
+    )
+    assert parts.association.known_scan(arrival, h.signatures[1], 0.0) == pytest.approx(
+        -math.log(f), rel=1e-12
+    )
 
 
 def test_a_known_move_among_several_hypotheses_scores_odometry_and_scan():
@@ -591,9 +613,9 @@ def test_an_identical_block_world_at_u_02_keeps_its_decisions():
     )
     s = r.summary
     assert s["success_rate"] == 1.0 and s["map_correct"] is True
-    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, 385)
+    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, 414)
     assert s["associations"]["correct"] == 108
-    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (453, 16)
+    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (440, 16)
 
 
 #: The shipped run's replay, ``(outcome, map_node)`` per arrival. Taken from the current code;
