@@ -39,7 +39,7 @@ from hsslam.logs import (
     read_run_log,
 )
 from hsslam.logs.codec import from_json, json_schema, to_json
-from hsslam.robot.records import Observation, Scan, Traversal, TraversalTruth
+from hsslam.robot.records import Observation, Phantom, Scan, Traversal, TraversalTruth
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = {"world": {"kind": "hse", "size_m": 3700.0, "nodes": 240, "seed": 0}, "robot": {}}
@@ -140,8 +140,24 @@ def traversals(draw, step: int) -> Traversal:
                 start_pose=float_arrays(3),
                 end_pose=float_arrays(3),
                 wheels=float_arrays((n, 2)),
+                passed=st.tuples(*[st.integers(0, 10**6)] * draw(st.integers(0, 3))),
+                stop_offset=st.tuples(finite, finite),
+                degree_error=st.integers(-1, 1),
+                clutter_beams=st.integers(0, 360),
+                phantom=st.none() | phantoms(),
             )
         ),
+    )
+
+
+def phantoms() -> st.SearchStrategy[Phantom]:
+    return st.builds(
+        Phantom,
+        place=st.integers(-(10**6), -1),
+        kind=st.sampled_from(["pass", "dead_end"]),
+        xy=st.tuples(finite, finite),
+        anchor=st.tuples(st.integers(0, 99)) | st.tuples(*[st.integers(0, 99)] * 3),
+        offset=finite,
     )
 
 

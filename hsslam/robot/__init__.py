@@ -1,4 +1,5 @@
-"""The robot: differential-drive kinematics, odometry error, range sensor, GVG simulator."""
+"""The robot: differential-drive kinematics, odometry error, range sensor, perception faults,
+GVG simulator."""
 
 from hsslam.robot.covariance import (
     mahalanobis2,
@@ -6,6 +7,7 @@ from hsslam.robot.covariance import (
     pose_error,
     second_order_terms,
 )
+from hsslam.robot.faults import PerceptionFaults
 from hsslam.robot.kinematics import (
     NO_ERROR,
     SystematicError,
@@ -16,13 +18,15 @@ from hsslam.robot.kinematics import (
     wrap_angle,
 )
 from hsslam.robot.params import RobotParams, calibrate_k
-from hsslam.robot.records import Observation, Scan, Traversal, TraversalTruth
+from hsslam.robot.records import Observation, Phantom, Scan, Traversal, TraversalTruth
 from hsslam.robot.sensor import RayCaster, cast_rays, observe_edges, take_scan
 from hsslam.robot.simulator import Simulator, odometry_path, relative_pose
 
 __all__ = [
     "NO_ERROR",
     "Observation",
+    "PerceptionFaults",
+    "Phantom",
     "RayCaster",
     "RobotParams",
     "Scan",

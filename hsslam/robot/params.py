@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from hsslam.errors import RobotError
+from hsslam.robot.faults import PerceptionFaults
 from hsslam.robot.kinematics import SystematicError, wheels_along_polyline
 
 #: The odometry uncertainty ``u`` a simulated robot may have: ``0 <= u < 1``. At ``u = 1`` the
@@ -148,6 +149,10 @@ class RobotParams:
         divided by this speed. 1 m/s by default, a walking-pace ground robot; it changes no
         estimate, only the time axis of exports. Logs written before it existed read with
         the default.
+    faults
+        The robot's perception faults (:class:`~hsslam.robot.faults.PerceptionFaults`:
+        missed and spurious nodes, degree errors, stop jitter, clutter), all off by default;
+        the SLAM is not told them. Logs written before they existed read with none.
     """
 
     wheelbase: float = 0.5
@@ -163,6 +168,7 @@ class RobotParams:
     second_order: bool = True
     cov_floor: tuple[float, float] = (1e-3, 1e-5)
     speed_m_s: float = 1.0
+    faults: PerceptionFaults = field(default_factory=PerceptionFaults)
 
     def __post_init__(self) -> None:
         for name in ("wheelbase", "wheel_radius", "step", "max_range", "speed_m_s"):
@@ -181,6 +187,10 @@ class RobotParams:
             raise RobotError(
                 f"robot params: field 'systematic' must be a SystematicError, got {self.systematic!r}"
             )
+        if not isinstance(self.faults, PerceptionFaults):
+            raise RobotError(
+                f"robot params: field 'faults' must be PerceptionFaults, got {self.faults!r:.60}"
+            )
         floor = tuple(self.cov_floor)
         if len(floor) != 2:
             raise RobotError(f"robot params: field 'cov_floor' must be 2 numbers, got {floor!r}")
@@ -195,6 +205,7 @@ class RobotParams:
         out = asdict(self)
         out["systematic"] = asdict(self.systematic)
         out["cov_floor"] = list(self.cov_floor)
+        out["faults"] = self.faults.to_dict()
         return out
 
     @classmethod
@@ -219,6 +230,8 @@ class RobotParams:
                 raise RobotError(f"robot params: field 'systematic': {exc}") from None
         if "cov_floor" in kwargs:
             kwargs["cov_floor"] = tuple(kwargs["cov_floor"])
+        if "faults" in kwargs:
+            kwargs["faults"] = PerceptionFaults.from_dict(kwargs["faults"])
         return cls(**kwargs)
 
     # --- the u preset --------------------------------------------------------------------

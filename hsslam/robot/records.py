@@ -14,6 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: ``Phantom.kind`` of a spurious degree-2 node on an edge, and of a false branch's dead end.
+PHANTOM_KINDS = ("pass", "dead_end")
+
 
 @dataclass(frozen=True, eq=False)
 class Scan:
@@ -52,14 +55,50 @@ class Observation:
     scan: Scan
 
 
+@dataclass(frozen=True)
+class Phantom:
+    """A place the robot perceived where the GVG has none (ground truth; see
+    :mod:`hsslam.robot.faults`).
+
+    Attributes
+    ----------
+    place
+        Its id: negative (-1, -2, ... in order of creation), apart from every GVG node id.
+    kind
+        ``"pass"``: a spurious degree-2 node on a GVG edge; ``"dead_end"``: the end of a false
+        branch the robot drove.
+    xy
+        Its world position (metres).
+    anchor
+        ``"pass"``: the GVG edge ``(u, v, key)`` it splits, at ``offset`` metres from ``u``;
+        ``"dead_end"``: ``(junction,)``, the place the false branch leaves.
+    offset
+        Metres from the edge's ``u`` end (a ``"pass"``), or the stub's length.
+    """
+
+    place: int
+    kind: str
+    xy: tuple[float, float]
+    anchor: tuple[int, ...]
+    offset: float
+
+
 @dataclass(frozen=True, eq=False)
 class TraversalTruth:
     """Ground truth of one traversal (for ``eval`` only).
 
-    ``from_node``/``to_node`` are GVG node ids, ``from_slot``/``to_slot`` their GVG slot
-    indices, ``delta`` the true arrival pose in the departure frame ``(dx, dy, dtheta)``,
+    ``from_node``/``to_node`` are the places left and reached: GVG node ids, or a phantom's
+    negative id (``phantom`` then describes the place reached); ``from_slot``/``to_slot``
+    their way indices (a GVG node's slot indices, then the false branches driven from it, in
+    order); ``delta`` the true arrival pose in the departure frame ``(dx, dy, dtheta)``,
     ``start_pose``/``end_pose`` the true world poses, ``wheels`` the actual wheel distances
-    ``(N, 2)`` (right, left)."""
+    ``(N, 2)`` (right, left).
+
+    What the perception faults did (all at their defaults without faults, and in logs written
+    before they existed): ``passed`` the GVG meet nodes driven through undetected, in order;
+    ``stop_offset`` the stop's world offset from the place (metres); ``degree_error`` the
+    arrival observation's degree minus the place's (-1 a branch not seen, +1 a false one);
+    ``clutter_beams`` how many of its scan's beams hit a moving obstacle."""
 
     from_node: int
     to_node: int
@@ -69,6 +108,11 @@ class TraversalTruth:
     start_pose: np.ndarray
     end_pose: np.ndarray
     wheels: np.ndarray
+    passed: tuple[int, ...] = ()
+    stop_offset: tuple[float, float] = (0.0, 0.0)
+    degree_error: int = 0
+    clutter_beams: int = 0
+    phantom: Phantom | None = None
 
 
 @dataclass(frozen=True, eq=False)
