@@ -46,7 +46,7 @@ import numpy as np
 from hsslam import __version__
 from hsslam.config import SLAMConfig
 from hsslam.errors import HSSLAMError, LogError
-from hsslam.eval.metrics import Arrival, RunMetrics, evaluate_run
+from hsslam.eval.metrics import Arrival, PlaceTruth, RunMetrics, evaluate_run, place_xy
 from hsslam.eval.report import RunReport, RunSetup
 from hsslam.gvg import extract_gvg
 from hsslam.gvg.graph import GVG
@@ -627,7 +627,7 @@ def _finish(
     travel: float | None = None
     if ended.no_truth is None:
         truths = [_truth_of(t).to_node for t in traversals]
-        metrics = _evaluate(slam_report, truths, start_node, gvg)
+        metrics = _evaluate(slam_report, truths, start_node, gvg, places_of(traversals))
         travel = float(sum(_true_length(t) for t in traversals))
     wall = time.perf_counter() - began
     logger.info(
@@ -667,7 +667,9 @@ def _finish(
     return report
 
 
-def _evaluate(report: SLAMReport, truths: list[int], start_node: int, gvg: GVG) -> RunMetrics:
+def _evaluate(
+    report: SLAMReport, truths: list[int], start_node: int, gvg: GVG, places: PlaceTruth
+) -> RunMetrics:
     return evaluate_run(
         list(report.arrivals),
         truths,
@@ -676,7 +678,18 @@ def _evaluate(report: SLAMReport, truths: list[int], start_node: int, gvg: GVG) 
         report.open_nodes == 0,
         report.estimates,
         gvg,
+        places,
     )
+
+
+def places_of(traversals: list[Traversal]) -> PlaceTruth:
+    """The places beyond the GVG's nodes that the traversals' truth names (the phantoms
+    reached) and the meet nodes each drove through undetected (see
+    :mod:`hsslam.eval.metrics`)."""
+    truths = [_truth_of(t) for t in traversals]
+    phantoms = {t.phantom.place: t.phantom for t in truths if t.phantom is not None}
+    passed = tuple(tuple(t.passed) for t in truths)
+    return PlaceTruth(phantoms, passed if any(passed) else ())
 
 
 def _truth_of(t: Traversal) -> TraversalTruth:
@@ -765,14 +778,17 @@ def pose_times(traversals: list[Traversal], speed_m_s: float, truth: bool = True
 
 
 def true_node_poses(traversals: list[Traversal], start_node: int, gvg: GVG) -> np.ndarray:
-    """``(len(traversals) + 1, 3)`` world poses: the position of the true GVG node the robot
-    was at (the start, then each arrival) and its true heading there (radians)."""
+    """``(len(traversals) + 1, 3)`` world poses: the position of the true place the robot
+    was at (the start, then each arrival: a GVG node's meet point, or a phantom's position,
+    not where a jittered stop put it) and its true heading there (radians)."""
     truths = [_truth_of(t) for t in traversals]
+    phantoms = places_of(traversals).phantoms
     headings = [float(truths[0].start_pose[2]) if truths else 0.0]
     headings += [float(truth.end_pose[2]) for truth in truths]
     nodes = [start_node, *(truth.to_node for truth in truths)]
     return np.array(
-        [[*gvg.node(n).xy, h] for n, h in zip(nodes, headings, strict=True)], dtype=float
+        [[*place_xy(n, gvg, phantoms), h] for n, h in zip(nodes, headings, strict=True)],
+        dtype=float,
     )
 
 

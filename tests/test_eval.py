@@ -10,13 +10,18 @@ from hypothesis import strategies as st
 
 from hsslam.eval.metrics import (
     Arrival,
+    PlaceTruth,
     classify_associations,
     evaluate_run,
     first_error,
     map_equals_gvg,
+    map_node_ate,
+    node_ate,
+    place_xy,
     se2_alignment_rmse,
 )
 from hsslam.gvg.graph import GVG
+from hsslam.robot.records import Phantom
 
 
 def triangle_gvg() -> GVG:
@@ -177,3 +182,103 @@ def test_node_ate_counts_a_false_match_where_the_robot_truly_was():
         np.array([gvg.node(0).xy, gvg.node(1).xy, gvg.node(2).xy]),
     )
     assert m.node_ate_m == pytest.approx(want, rel=1e-12) and m.node_ate_m > 1.0
+
+
+# --- the rules under perception faults (see the module docstring) -------------------------------
+
+
+def t_gvg() -> GVG:
+    """A T: meet node 1 at the origin, dead ends 0 (west), 2 (east) and 3 (north)."""
+    g = nx.MultiGraph()
+    pts = {0: (-10.0, 0.0), 1: (0.0, 0.0), 2: (10.0, 0.0), 3: (0.0, 10.0)}
+    for n, xy in pts.items():
+        g.add_node(n, xy=np.array(xy), type="meet" if n == 1 else "boundary", clearance=1.0)
+    for u in (0, 2, 3):
+        a, b = np.array(pts[1]), np.array(pts[u])
+        g.add_edge(1, u, polyline=np.array([a, (a + b) / 2, b]), clearance=np.ones(3), start=1)
+    return GVG(g)
+
+
+def pass_phantom(place: int, edge: tuple[int, int, int], xy=(5.0, 0.0)) -> Phantom:
+    return Phantom(place, "pass", xy, edge, 5.0)
+
+
+def test_a_missed_nodes_edge_stands_for_the_path_through_it():
+    """The robot left west end 0, drove through meet node 1 undetected and stopped at 2: map
+    edge (0, 1) stands for 0-1-2. The map is right once node 1 is mapped with its north
+    branch, and wrong when the path is doubled by edges to node 1 or node 1 is never mapped."""
+    gvg = t_gvg()
+    corr = {0: 0, 1: 2, 2: 1, 3: 3}  # map node -> place
+    edges = [(0, 1), (2, 3)]
+    through = [(1,), ()]
+    assert map_equals_gvg(edges, corr, gvg, True, edge_passed=through)
+    assert not map_equals_gvg(edges, corr, gvg, True)  # without the path: 0-2 is no GVG edge
+    doubled = [*edges, (2, 0), (2, 1)]
+    assert not map_equals_gvg(doubled, corr, gvg, True, edge_passed=[*through, (), ()])
+    lacking = {0: 0, 1: 2, 3: 3}
+    assert not map_equals_gvg([(0, 1), (1, 3)], lacking, gvg, True, edge_passed=[(1,), (1,)])
+    # The reversed edge reads its path backwards.
+    assert map_equals_gvg([(1, 0), (3, 2)], corr, gvg, True, edge_passed=[(1,), ()])
+
+
+def test_evaluate_run_finds_each_edges_path_from_the_arrivals():
+    gvg = t_gvg()
+    arrivals = [
+        A(0, True, "new", 1),  # 0 -> (through 1) -> 2
+        A(1, False, "known", 0),  # back along it, but the robot stops at 1 this time
+        A(2, True, "new", 2),  # from "0" (truly 1) explores: reaches 3
+    ]
+    truths = [2, 1, 3]
+    places = PlaceTruth(passed=((1,), (), ()))
+    est = {m: np.zeros(3) for m in range(3)}
+    m = evaluate_run(arrivals, truths, 0, [(0, 1), (0, 2)], True, est, gvg, places)
+    assert m.outcomes == ["correct", "known", "correct"]
+    assert m.known_wrong == 1  # the known move ended at 1, not at map node 0's place 0
+    assert not m.map_correct  # node 1 is not mapped; map edge (0, 2) claims 0-3
+
+
+def test_a_spurious_node_is_right_as_a_node_of_its_own():
+    """Phantom -1 on edge (1, 2): mapped as its own node between 1 and 2 the map is right
+    (contracted, its two edges are the GVG's one); merged with a real node it is a false
+    match; mapped twice, a missed match."""
+    gvg = t_gvg()
+    ph = {-1: pass_phantom(-1, (1, 2, 0))}
+    arrivals = [A(0, True, "new", 1), A(1, True, "new", 2), A(2, True, "new", 3)]
+    truths = [1, -1, 2]
+    _, verdicts, corr = classify_associations(arrivals, truths, 0)
+    assert verdicts == ["correct", "correct", "correct"] and corr[2] == -1
+    corr = {0: 0, 1: 1, 2: -1, 3: 2, 4: 3}
+    edges = [(0, 1), (1, 2), (2, 3), (1, 4)]
+    assert map_equals_gvg(edges, corr, gvg, True, phantoms=ph)
+    assert not map_equals_gvg(edges, corr, gvg, True)  # a phantom unknown to the truth
+    assert not map_equals_gvg([*edges, (2, 4)], corr, gvg, True, phantoms=ph)  # 3 branches
+    # A SLAM that removed the phantom's node and joined its edges is right too.
+    assert map_equals_gvg([(0, 1), (1, 3), (1, 4)], corr, gvg, True, phantoms=ph)
+    merged = [A(0, True, "new", 1), A(1, True, "match", 0)]  # phantom taken for node 0
+    assert classify_associations(merged, [1, -1], 0)[1] == ["correct", "false_match"]
+    twice = [A(0, True, "new", 1), A(1, True, "new", 2), A(2, True, "new", 3)]
+    assert classify_associations(twice, [-1, 1, -1], 0)[1] == ["correct", "correct", "missed_match"]
+
+
+def test_a_false_branchs_dead_end_is_dropped_with_its_edge():
+    gvg = t_gvg()
+    ph = {-1: pass_phantom(-1, (1, 2, 0)), -2: Phantom(-2, "dead_end", (0.0, -0.5), (-1,), 0.5)}
+    corr = {0: 0, 1: 1, 2: -1, 3: 2, 4: 3, 5: -2}
+    edges = [(0, 1), (1, 2), (2, 3), (1, 4), (2, 5)]  # the dead end hangs off the phantom
+    assert map_equals_gvg(edges, corr, gvg, True, phantoms=ph)
+    assert not map_equals_gvg([*edges, (5, 4)], corr, gvg, True, phantoms=ph)
+    # Two map nodes for one phantom: wrong whatever the edges.
+    assert not map_equals_gvg(edges, {**corr, 6: -2}, gvg, True, phantoms=ph)
+
+
+def test_poses_at_phantoms_are_compared_with_their_positions():
+    gvg = t_gvg()
+    ph = {-1: pass_phantom(-1, (1, 2, 0), xy=(5.0, 0.0))}
+    est = {
+        0: np.array([-10.0, 0.0, 0.0]),
+        1: np.array([0.0, 0.0, 0.0]),
+        2: np.array([5.0, 0.0, 0.0]),
+    }
+    assert np.array_equal(place_xy(-1, gvg, ph), [5.0, 0.0])
+    assert node_ate([0, 1, 2], [0, 1, -1], est, gvg, ph) == pytest.approx(0.0, abs=1e-9)
+    assert map_node_ate(est, {0: 0, 1: 1, 2: -1}, gvg, ph) == pytest.approx(0.0, abs=1e-9)

@@ -3,6 +3,7 @@
 from hsslam.eval.metrics import (
     Arrival,
     AssociationCounts,
+    PlaceTruth,
     RunMetrics,
     classify_associations,
     evaluate_run,
@@ -17,6 +18,7 @@ from hsslam.eval.sweep_table import SweepError, SweepRecord, read_table
 __all__ = [
     "Arrival",
     "AssociationCounts",
+    "PlaceTruth",
     "RunMetrics",
     "RunReport",
     "RunSetup",

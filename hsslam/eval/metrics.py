@@ -31,17 +31,91 @@ estimates onto the truth, in metres:
 - ``map_node_ate_m``, the error of the map: over the map nodes, each once, its estimate
   against the true node of the arrival that created it (what ``node_ate_m`` meant before
   the TUM ground truth was written; the two differ by the weighting of revisits).
+
+Under perception faults
+-----------------------
+With the faults of :mod:`hsslam.robot.faults` the robot can stop where the GVG has no node: a
+**phantom** place (a spurious degree-2 node on an edge, or the dead end of a false branch it
+drove), named by a negative id (:class:`hsslam.robot.records.Phantom`). Truth then names
+*places*: a GVG node or a phantom. The rules, fault by fault:
+
+- Associations are judged, as above, against the place where the robot really stopped.
+- **Missed node**: an arrival after driving through meet node X is judged against the place
+  where the robot stopped; X is no arrival (the SLAM was never told of it) and is judged only
+  in the map. The longer edge stands for the true path through X.
+- **Spurious node** (either kind): a phantom is a place of its own. The arrival that first
+  reaches it is correct as a new node; later ones are correct as matches to that node. A
+  phantom matched to a real node's map node (or a real place to a phantom's) is a false
+  match, a second new node for a mapped phantom a missed match.
+- **Degree error, stop jitter, clutter** change what the robot senses, not where it is:
+  judged as without faults.
+- **Known moves** are no associations, but under faults one can end elsewhere than the map
+  says (a meet node driven through on the way, or one missed when the edge was first driven
+  and seen now): ``known_wrong`` counts them (0 in a correct run without faults).
+
+The map is right when every map node is closed and
+
+1. the map nodes, each with the place of the arrival that created it, cover every GVG node
+   exactly once and each phantom at most once;
+2. each map edge stands for the path of the traversal that created it: its two ends' places
+   and, between them, the meet nodes the robot drove through undetected on it. The multiset
+   of these steps, after each mapped phantom is contracted (a spurious node's two edges
+   joined into one, a dead end dropped with its edge), is the GVG's multiset of edges.
+
+So a missed node must still be mapped (it is seen on other passes), and its longer edge must
+not be doubled by edges to the node itself; a phantom may be mapped as its own node (or the
+SLAM may remove it), never merged with a real node; a branch misread at a visit must end up
+right in the map. Position errors compare a pose at a phantom with the phantom's position, and
+a pose at a node with the meet point even when the robot stopped off it (the map node stands
+for the meet point: its error includes the stop's).
 """
 
 from __future__ import annotations
 
+import itertools
 from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from hsslam.gvg.graph import GVG
 from hsslam.records import Arrival  # re-exported: the SLAM makes it, this module scores it
+from hsslam.robot.records import Phantom
+
+#: Arrival outcomes that link the departure node to the arrival's map node by a new edge.
+_LINKING = ("new", "match", "ambiguous")
+
+
+@dataclass(frozen=True)
+class PlaceTruth:
+    """Ground truth beyond the GVG's nodes (see "Under perception faults" above).
+
+    Attributes
+    ----------
+    phantoms
+        The phantom places reached, by (negative) id.
+    passed
+        Per arrival, the GVG meet nodes driven through undetected on its way (empty tuples,
+        or no entries at all, without missed nodes).
+    """
+
+    phantoms: Mapping[int, Phantom] = field(default_factory=dict)
+    passed: tuple[tuple[int, ...], ...] = ()
+
+    def passed_of(self, i: int) -> tuple[int, ...]:
+        """The meet nodes driven through on arrival ``i``'s way."""
+        return self.passed[i] if i < len(self.passed) else ()
+
+
+NO_PLACES = PlaceTruth()
+
+
+def place_xy(place: int, gvg: GVG, phantoms: Mapping[int, Phantom]) -> np.ndarray:
+    """World position (metres) of a place: a GVG node's meet point, or a phantom's."""
+    if place >= 0:
+        return gvg.node(place).xy
+    return np.asarray(phantoms[place].xy, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -61,8 +135,9 @@ class AssociationCounts:
 
 @dataclass(frozen=True)
 class RunMetrics:
-    """The figures of one run; ``outcomes`` holds each arrival's verdict and
-    ``correspondence`` the map node -> true GVG node of :func:`classify_associations`."""
+    """The figures of one run; ``outcomes`` holds each arrival's verdict,
+    ``correspondence`` the map node -> true place of :func:`classify_associations` and
+    ``known_wrong`` the known moves that ended elsewhere than the map says."""
 
     associations: AssociationCounts
     success_rate: float
@@ -74,6 +149,7 @@ class RunMetrics:
     clean_fraction: float = 1.0
     correspondence: dict[int, int] = field(default_factory=dict)
     map_node_ate_m: float = float("nan")
+    known_wrong: int = 0
 
 
 def first_error(verdicts: list[str]) -> int | None:
@@ -130,16 +206,110 @@ def classify_associations(
 
 
 def map_equals_gvg(
-    map_edges: list[tuple[int, int]], corr: dict[int, int], gvg: GVG, all_closed: bool
+    map_edges: list[tuple[int, int]],
+    corr: dict[int, int],
+    gvg: GVG,
+    all_closed: bool,
+    *,
+    phantoms: Mapping[int, Phantom] | None = None,
+    edge_passed: Sequence[tuple[int, ...]] | None = None,
 ) -> bool:
-    """Whether the topological map equals the GVG under ``corr`` (map node -> GVG node): a
-    bijection onto all GVG nodes, the same multiset of edges (loops and parallel edges
-    included), and no node left open."""
-    if not all_closed or len(corr) != len(gvg) or set(corr.values()) != set(gvg.node_ids):
+    """Whether the topological map equals the GVG under ``corr`` (map node -> place): the
+    module docstring's rules. Without faults: a bijection onto all GVG nodes, the same
+    multiset of edges (loops and parallel edges included), and no node left open.
+
+    ``phantoms``: the phantom places (by id) that ``corr`` may name; ``edge_passed``: for
+    each map edge ``(a, b)``, the meet nodes driven through undetected from ``a`` to ``b``
+    on the traversal that created it (default: none)."""
+    phantoms = phantoms or {}
+    if not all_closed:
         return False
-    mapped = Counter(tuple(sorted((corr[a], corr[b]))) for a, b in map_edges)
+    real = [p for p in corr.values() if p >= 0]
+    fake = [p for p in corr.values() if p < 0]
+    if len(real) != len(gvg) or set(real) != set(gvg.node_ids) or len(set(fake)) != len(fake):
+        return False
+    steps = expand_map_edges(map_edges, corr, edge_passed)
+    contracted = contract_phantoms(steps, {p: phantoms[p] for p in fake if p in phantoms})
     truth = Counter(tuple(sorted((e.u, e.v))) for e in gvg.edges)
-    return mapped == truth
+    return contracted == truth
+
+
+def expand_map_edges(
+    map_edges: list[tuple[int, int]],
+    corr: dict[int, int],
+    edge_passed: Sequence[tuple[int, ...]] | None = None,
+) -> Counter[tuple[int, int]]:
+    """The multiset of place-to-place steps the map's edges stand for: each edge ``(a, b)``
+    is the path ``corr[a]``, the nodes of ``edge_passed`` for it, ``corr[b]``."""
+    steps: Counter[tuple[int, int]] = Counter()
+    for k, (a, b) in enumerate(map_edges):
+        inside = () if edge_passed is None else tuple(edge_passed[k])
+        path = [corr[a], *inside, corr[b]]
+        steps.update(tuple(sorted(pair)) for pair in itertools.pairwise(path))
+    return steps
+
+
+def contract_phantoms(
+    steps: Counter[tuple[int, int]], phantoms: Mapping[int, Phantom]
+) -> Counter[tuple[int, int]] | None:
+    """``steps`` with each phantom contracted: a spurious node's two steps joined into one, a
+    dead end's one step dropped; the latest phantom first (a false branch may leave an
+    earlier one). A phantom with no step (its map node removed) is left alone. ``None``
+    when a phantom has other steps than those (the map is wrong there)."""
+    out = Counter(steps)
+    for place in sorted(phantoms):  # ids fall as phantoms are made: the latest first
+        ends = [q for pair, n in out.items() for _ in range(n) for q in pair if place in pair]
+        others = [q for q in ends if q != place]
+        if not ends:
+            continue
+        if len(ends) != 2 * len(others):  # a step from the phantom to itself
+            return None
+        want = 2 if phantoms[place].kind == "pass" else 1
+        if len(others) != want:
+            return None
+        for q in others:
+            pair = tuple(sorted((place, q)))
+            out[pair] -= 1
+            if not out[pair]:
+                del out[pair]
+        if want == 2:
+            out[tuple(sorted(others))] += 1
+    return out
+
+
+def map_edge_passed(
+    map_edges: list[tuple[int, int]],
+    arrivals: list[Arrival],
+    places: PlaceTruth,
+) -> list[tuple[int, ...]]:
+    """For each map edge ``(a, b)``, the meet nodes driven through undetected (from ``a`` to
+    ``b``) on the traversal that created it: the exploring arrivals that linked its two
+    nodes, in order (a map edge no arrival made, e.g. a robust closure, has none)."""
+    made: dict[tuple[int, int], list[tuple[int, ...]]] = {}
+    here = 0
+    for i, a in enumerate(arrivals):
+        if a.through_unexplored and a.outcome in _LINKING:
+            made.setdefault((here, a.map_node), []).append(places.passed_of(i))
+        here = a.map_node
+    out = []
+    for a, b in map_edges:
+        if made.get((a, b)):
+            out.append(made[(a, b)].pop(0))
+        elif made.get((b, a)):
+            out.append(tuple(reversed(made[(b, a)].pop(0))))
+        else:
+            out.append(())
+    return out
+
+
+def wrong_known_moves(arrivals: list[Arrival], true_nodes: list[int], corr: dict[int, int]) -> int:
+    """Known moves that ended at another place than their map node's (see the module
+    docstring)."""
+    return sum(
+        1
+        for a, t in zip(arrivals, true_nodes, strict=True)
+        if not a.through_unexplored and corr.get(a.map_node, t) != t
+    )
 
 
 def se2_alignment(estimated: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,44 +347,63 @@ def evaluate_run(
     all_closed: bool,
     estimates: dict[int, np.ndarray],
     gvg: GVG,
+    places: PlaceTruth = NO_PLACES,
 ) -> RunMetrics:
-    """All association and map metrics of a run (see the module docstring)."""
+    """All association and map metrics of a run (see the module docstring); ``true_nodes``
+    are places (GVG nodes, or the phantoms of ``places``)."""
     counts, verdicts, corr = classify_associations(arrivals, true_nodes, start_true_node)
     success = counts.correct / counts.total if counts.total else 1.0
-    correct_map = map_equals_gvg(map_edges, corr, gvg, all_closed)
+    edge_passed = map_edge_passed(map_edges, arrivals, places) if places.passed else None
+    correct_map = map_equals_gvg(
+        map_edges, corr, gvg, all_closed, phantoms=places.phantoms, edge_passed=edge_passed
+    )
     first = first_error(verdicts)
     clean = counts.correct if first is None else first
     visits = [0, *(a.map_node for a in arrivals)]
+    where = [start_true_node, *true_nodes]
     return RunMetrics(
         counts,
         success,
         correct_map,
-        node_ate(visits, [start_true_node, *true_nodes], estimates, gvg),
+        node_ate(visits, where, estimates, gvg, places.phantoms),
         list(true_nodes),
         verdicts,
         first,
         min(1.0, clean / len(gvg.edges)) if gvg.edges else 1.0,
         dict(corr),
-        map_node_ate(estimates, corr, gvg),
+        map_node_ate(estimates, corr, gvg, places.phantoms),
+        wrong_known_moves(arrivals, list(true_nodes), corr),
     )
 
 
 def node_ate(
-    map_nodes: list[int], true_nodes: list[int], estimates: dict[int, np.ndarray], gvg: GVG
+    map_nodes: list[int],
+    true_nodes: list[int],
+    estimates: dict[int, np.ndarray],
+    gvg: GVG,
+    phantoms: Mapping[int, Phantom] | None = None,
 ) -> float:
     """``node_ate_m`` (see the module docstring): the aligned RMSE (metres) over the robot's
     poses at nodes, ``map_nodes[i]`` (the map node of pose ``i``) against ``true_nodes[i]``
-    (its GVG node); a pose whose map node has no estimate is left out."""
+    (its place: a GVG node, or one of ``phantoms``); a pose whose map node has no estimate
+    is left out."""
+    phantoms = phantoms or {}
     pairs = [(m, t) for m, t in zip(map_nodes, true_nodes, strict=True) if m in estimates]
     est = np.array([estimates[m][:2] for m, _ in pairs]).reshape(-1, 2)
-    tru = np.array([gvg.node(t).xy for _, t in pairs]).reshape(-1, 2)
+    tru = np.array([place_xy(t, gvg, phantoms) for _, t in pairs]).reshape(-1, 2)
     return se2_alignment_rmse(est, tru)
 
 
-def map_node_ate(estimates: dict[int, np.ndarray], corr: dict[int, int], gvg: GVG) -> float:
+def map_node_ate(
+    estimates: dict[int, np.ndarray],
+    corr: dict[int, int],
+    gvg: GVG,
+    phantoms: Mapping[int, Phantom] | None = None,
+) -> float:
     """``map_node_ate_m`` (see the module docstring): the aligned RMSE (metres) over the
-    map nodes with a true node in ``corr``, each once."""
+    map nodes with a true place in ``corr``, each once."""
+    phantoms = phantoms or {}
     ids = [m for m in sorted(estimates) if m in corr]
     est = np.array([estimates[m][:2] for m in ids]).reshape(-1, 2)
-    tru = np.array([gvg.node(corr[m]).xy for m in ids]).reshape(-1, 2)
+    tru = np.array([place_xy(corr[m], gvg, phantoms) for m in ids]).reshape(-1, 2)
     return se2_alignment_rmse(est, tru)
