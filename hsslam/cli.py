@@ -117,6 +117,74 @@ RobustKernelOption = Annotated[
 ]
 
 
+MissedNodes = Annotated[
+    float,
+    typer.Option(
+        help="Fault: probability that the robot drives through a meet node undetected (the "
+        "SLAM sees one longer edge)."
+    ),
+]
+SpuriousNodes = Annotated[
+    float,
+    typer.Option(help="Fault: probability that an edge holds a spurious degree-2 node."),
+]
+DegreeErrors = Annotated[
+    float,
+    typer.Option(
+        help="Fault: probability that an arrival misses a branch or sees a false one (a short "
+        "dead end when driven)."
+    ),
+]
+StopJitter = Annotated[
+    float,
+    typer.Option(
+        "--stop-jitter",
+        metavar="SIGMA_M",
+        help="Fault: standard deviation (m, per axis) of where the robot stops around a meet "
+        "point.",
+    ),
+]
+Clutter = Annotated[
+    float,
+    typer.Option(help="Fault: share of scan beams that hit a moving obstacle (a short range)."),
+]
+InjectFalseClosures = Annotated[
+    int | None,
+    typer.Option(
+        metavar="N",
+        help="Force N wrong matches at seeded arrivals after the first closure (config's "
+        "injection.false_closures; default: the config's).",
+    ),
+]
+
+
+def _faults(
+    missed_nodes: float,
+    spurious_nodes: float,
+    degree_errors: float,
+    stop_jitter: float,
+    clutter: float,
+):
+    """The robot's perception faults from the command line, each checked under its option's
+    name before any work is done."""
+    from hsslam.robot.faults import PerceptionFaults, check_probability, check_sigma
+
+    return PerceptionFaults(
+        missed_nodes=check_probability(missed_nodes, "option '--missed-nodes'"),
+        spurious_nodes=check_probability(spurious_nodes, "option '--spurious-nodes'"),
+        degree_errors=check_probability(degree_errors, "option '--degree-errors'"),
+        stop_jitter=check_sigma(stop_jitter, "option '--stop-jitter'"),
+        clutter=check_probability(clutter, "option '--clutter'"),
+    )
+
+
+def _check_injection(n: int | None) -> None:
+    from hsslam.errors import ConfigError
+
+    if n is not None and not 0 <= n <= 1000:
+        raise ConfigError(f"option '--inject-false-closures': {n}: must be an integer in [0, 1000]")
+
+
 def _check_kinds(blocks: str, layout: str) -> None:
     """Refuse an unknown ``--blocks`` or ``--layout`` before any work is done."""
     from hsslam.errors import ConfigError
@@ -251,6 +319,13 @@ def _report(report: RunReport, out: Path) -> None:
             f"first wrong association: number {m.first_error + 1} "
             f"({100 * m.clean_fraction:.1f} % of the world's edges mapped before it)"
         )
+    inj = report.slam_report.injection
+    if inj is not None:
+        typer.echo(
+            f"injected false closures: {inj.injected}, detected {inj.detected}, undone "
+            f"{inj.undone}; arrivals to detect: "
+            + (", ".join("-" if n is None else str(n) for n in inj.arrivals_to_detect) or "-")
+        )
     if report.status != "complete":
         typer.echo(f"note: {report.status}", err=True)
     gt = ", trajectory_gt.tum" if report.ground_truth else ""
@@ -300,6 +375,12 @@ def run_command(
     ] = "zstd",
     associator: Associator = None,
     robust_kernel: RobustKernelOption = None,
+    missed_nodes: MissedNodes = 0.0,
+    spurious_nodes: SpuriousNodes = 0.0,
+    degree_errors: DegreeErrors = 0.0,
+    stop_jitter: StopJitter = 0.0,
+    clutter: Clutter = 0.0,
+    inject_false_closures: InjectFalseClosures = None,
 ) -> None:
     """Simulate a robot mapping a world with HS-SLAM; write OUT/summary.json, run.mcap, map.png,
     graph.g2o, trajectory.tum, associations.csv and config.yaml."""
@@ -317,12 +398,15 @@ def run_command(
     check_compression(log_compression, "option '--log-compression'")
     check_systematic(_parse_systematic(systematic), "option '--systematic'")
     _check_kinds(blocks, layout)
+    faults = _faults(missed_nodes, spurious_nodes, degree_errors, stop_jitter, clutter)
+    _check_injection(inject_false_closures)
     cfg = _load_config(
         config,
         strategy=strategy,
         calibration=False if no_calibration else None,
         associator=associator,
         robust_kernel=robust_kernel,
+        inject_false_closures=inject_false_closures,
     )
     world = WorldSpec(
         map=map_yaml,
@@ -342,6 +426,7 @@ def run_command(
         out=out,
         progress=progress,
         log_compression=log_compression,
+        faults=faults,
     )
     _report(result, out)
 
@@ -432,6 +517,12 @@ def sweep_command(
             help="Comma list of kernels for robust: dcs, gnc, switchable, pcm (default: config's)."
         ),
     ] = None,
+    missed_nodes: MissedNodes = 0.0,
+    spurious_nodes: SpuriousNodes = 0.0,
+    degree_errors: DegreeErrors = 0.0,
+    stop_jitter: StopJitter = 0.0,
+    clutter: Clutter = 0.0,
+    inject_false_closures: InjectFalseClosures = None,
 ) -> None:
     """Monte Carlo sweep over strategies, uncertainties, systematic errors and seeds; write
     OUT/sweep.csv (resumable: a sweep started again skips its finished runs), OUT/sweep.json,
@@ -458,7 +549,13 @@ def sweep_command(
         raise ConfigError(f"option '--workers': must be >= 1, got {workers}")
     if not timeout > 0:
         raise ConfigError(f"option '--timeout': must be > 0 seconds, got {timeout}")
-    cfg = _load_config(config, calibration=False if no_calibration else None)
+    faults = _faults(missed_nodes, spurious_nodes, degree_errors, stop_jitter, clutter)
+    _check_injection(inject_false_closures)
+    cfg = _load_config(
+        config,
+        calibration=False if no_calibration else None,
+        inject_false_closures=inject_false_closures,
+    )
     spec = SweepSpec(
         strategies=parse_strategies(strategy),
         uncertainties=parse_float_list(uncertainty, "--uncertainty"),
@@ -473,6 +570,7 @@ def sweep_command(
         world_seed=world_seed,
         config=cfg,
         overrides=parse_associators(associator, robust_kernel),
+        faults=faults,
     )
     result = run_sweep(
         spec,
@@ -487,6 +585,9 @@ def sweep_command(
     write_groups(out / "summary.csv", groups)
     if map_yaml is None:
         typer.echo(f"world: generated hse, blocks {blocks}, layout {layout}")
+    if faults.any:
+        rates = ", ".join(f"{k} {v:g}" for k, v in faults.to_dict().items() if v)
+        typer.echo(f"perception faults: {rates}")
     typer.echo(format_groups(groups))
     written = ["sweep.csv", "sweep.json", "config.yaml", "summary.csv"]
     if figures:

@@ -4,7 +4,8 @@
 moves), ``association`` (MLDA's thresholds, the new-place test, the single and the
 multi-hypothesis rules, the scan model), ``backend`` (closures, iSAM2, the factor floor),
 ``calibration`` (the PC-method's schedule), ``naive`` (the variants the benchmarks compare
-against) and ``limits`` (when the pipeline stops a run; the SLAM does not read them).
+against), ``injection`` (false closures forced on the SLAM, an experiment) and ``limits``
+(when the pipeline stops a run; the SLAM does not read them).
 
 Flat files (every setting at the top level, as hsslam wrote them before the sections, and as
 the run log in ``data/`` holds them) still load: :func:`migrate_flat` moves each known flat key
@@ -363,6 +364,36 @@ class LimitsConfig(_Section):
     map_growth: float = Field(1.5, gt=1.0, le=100.0)
 
 
+class InjectionConfig(_Section):
+    """False closures forced on the SLAM, to measure whether it detects and undoes them
+    (:mod:`hsslam.slam.injection`). An experiment on the SLAM's decisions, not a fault of the
+    robot: the records are what the robot sensed, so a log of a run with injections replays
+    with them (its config) or without (``false_closures: 0``) on the same data.
+
+    Attributes
+    ----------
+    false_closures
+        How many exploring arrivals, after the first loop closure, are made to take a wrong
+        mapped node as the match. 0: none.
+    min_gap, max_gap
+        The exploring arrivals from the first closure (then from each injection) to the next
+        injection: uniform in ``[min_gap, max_gap]``, drawn from a generator of the run seed.
+        5-15: a wrong closure has some arrivals to show before the next is made.
+    """
+
+    # [0, 1000]: a run of the default world makes a few hundred associations.
+    false_closures: int = Field(0, ge=0, le=1000)
+    # Exploring arrivals in [1, 10 000].
+    min_gap: int = Field(5, ge=1, le=10_000)
+    max_gap: int = Field(15, ge=1, le=10_000)
+
+    @model_validator(mode="after")
+    def _gaps_in_order(self) -> InjectionConfig:
+        if self.min_gap > self.max_gap:
+            raise ValueError(f"min_gap ({self.min_gap}) must not exceed max_gap ({self.max_gap})")
+        return self
+
+
 #: Where each setting of the flat (pre-section) layout lives now: flat name -> (section, field).
 FLAT_KEYS: dict[str, tuple[str, str]] = {
     "strategy": ("exploration", "strategy"),
@@ -374,6 +405,7 @@ FLAT_KEYS: dict[str, tuple[str, str]] = {
     "calibration_noise_round_trips": ("calibration", "noise_round_trips"),
     "candidates": ("naive", "candidates"),
     "batch_backend": ("naive", "batch_backend"),
+    "inject_false_closures": ("injection", "false_closures"),
 }
 
 
@@ -405,7 +437,17 @@ class SLAMConfig(BaseModel):
     backend: BackendConfig = Field(default_factory=BackendConfig)
     calibration: CalibrationConfig = Field(default_factory=CalibrationConfig)
     naive: NaiveConfig = Field(default_factory=NaiveConfig)
+    injection: InjectionConfig = Field(default_factory=InjectionConfig)
     limits: LimitsConfig = Field(default_factory=LimitsConfig)
+
+    @model_validator(mode="after")
+    def _injection_needs_mlda(self) -> SLAMConfig:
+        if self.injection.false_closures and self.association.associator != "mlda":
+            raise ValueError(
+                "injection.false_closures needs association.associator mlda (the robust "
+                "associator takes no single match to force)"
+            )
+        return self
 
     @model_validator(mode="before")
     @classmethod
@@ -430,7 +472,10 @@ class SLAMConfig(BaseModel):
             return cls.model_validate(data)
         except ValidationError as exc:
             err = exc.errors()[0]
-            field = ".".join(str(p) for p in err["loc"]) or "?"
+            if not err["loc"]:  # a check across sections: its message names the fields
+                why = str(err["msg"]).removeprefix("Value error, ")
+                raise ConfigError(f"{str(source)[:120]}: {why[:160]}") from None
+            field = ".".join(str(p) for p in err["loc"])
             value = _abridged(err.get("input"))
             raise ConfigError(
                 f"{str(source)[:120]}: field '{field[:60]}': {value}: {err['msg'].lower()[:80]}"

@@ -45,7 +45,7 @@ import numpy as np
 
 from hsslam import __version__
 from hsslam.config import SLAMConfig
-from hsslam.errors import HSSLAMError, LogError
+from hsslam.errors import HSSLAMError, LogError, RobotError
 from hsslam.eval.metrics import Arrival, PlaceTruth, RunMetrics, evaluate_run, place_xy
 from hsslam.eval.report import RunReport, RunSetup
 from hsslam.gvg import extract_gvg
@@ -57,6 +57,7 @@ from hsslam.logs.writer import check_compression
 from hsslam.odometry import OdometryModel
 from hsslam.outdir import staged
 from hsslam.robot import RobotParams, Simulator
+from hsslam.robot.faults import NO_FAULTS, PerceptionFaults
 from hsslam.robot.kinematics import SystematicError
 from hsslam.robot.params import check_seed, check_systematic, check_uncertainty
 from hsslam.robot.records import Traversal, TraversalTruth
@@ -261,12 +262,16 @@ def world_piece(spec: WorldSpec) -> tuple[OccupancyGrid, Piece]:
     return grid, select_piece(grid, gvg, spec.start, name=name)
 
 
-def slam_for(params: RobotParams, config: SLAMConfig, map_resolution: float = 0.0) -> HSSLAM:
+def slam_for(
+    params: RobotParams, config: SLAMConfig, map_resolution: float = 0.0, seed: int = 0
+) -> HSSLAM:
     """The SLAM as the robot's owner would set it up: nominal wheelbase, no systematic error
     believed (it is estimated by the PC-method when present), the random-error coefficients
     of the odometry preset known (the paper's assumption), the factor floor
     (``backend.floor_cells``, ``backend.floor_heading``) and the scan test's cell term
-    (``association.scan_cells``) on this map's resolution."""
+    (``association.scan_cells``) on this map's resolution. The perception faults are not
+    told (the SLAM copes or not); ``seed``, the run's, draws the injected false closures'
+    schedule (``injection``)."""
     floor = (
         max(params.cov_floor[0], config.backend.floor_cells * map_resolution),
         max(params.cov_floor[1], config.backend.floor_heading),
@@ -279,7 +284,7 @@ def slam_for(params: RobotParams, config: SLAMConfig, map_resolution: float = 0.
         floor=floor,
     )
     scan_sigma = math.hypot(params.range_sigma, config.association.scan_cells * map_resolution)
-    return HSSLAM(config, model, angle_sigma=params.angle_sigma, range_sigma=scan_sigma)
+    return HSSLAM(config, model, angle_sigma=params.angle_sigma, range_sigma=scan_sigma, seed=seed)
 
 
 def _progress(total: int | None, enabled: bool, desc: str):
@@ -340,8 +345,12 @@ def run(
     out: Path | None,
     progress: bool = True,
     log_compression: str = "zstd",
+    faults: PerceptionFaults = NO_FAULTS,
 ) -> RunReport:
     """A live run: simulate, map, log, evaluate, write outputs (see the module docstring).
+
+    ``faults``: the robot's perception faults (:mod:`hsslam.robot.faults`, none by default),
+    recorded in the log's header with the rest of the robot.
 
     With ``out=None`` nothing is written (no log, no files): what a sweep wants. The run log
     is zstd-compressed one chunk per record by default: as crash-safe as an unchunked log
@@ -356,7 +365,9 @@ def run(
     check_seed(seed, "run: seed")
     check_compression(log_compression, "run: log_compression")
     check_systematic(systematic, "run: systematic")
-    settings = (uncertainty, seed, systematic, config, progress, log_compression)
+    if not isinstance(faults, PerceptionFaults):
+        raise RobotError(f"run: faults: must be PerceptionFaults, got {type(faults).__name__}")
+    settings = (uncertainty, seed, systematic, config, progress, log_compression, faults)
     if out is None:
         return _run_live(world, *settings, None)
     with staged(out, "run") as stage:
@@ -372,15 +383,16 @@ def _run_live(
     config: SLAMConfig,
     progress: bool,
     log_compression: str,
+    faults: PerceptionFaults,
     out: Path | None,
 ) -> RunReport:
     """:func:`run`'s steps, writing into ``out`` (the staging directory) when given."""
     began = time.perf_counter()
     grid, piece = world_piece(world)
     gvg = piece.gvg
-    params = RobotParams.from_uncertainty(uncertainty, gvg, systematic=systematic)
+    params = RobotParams.from_uncertainty(uncertainty, gvg, systematic=systematic, faults=faults)
     sim = Simulator(grid, gvg, params, seed=seed, start_node=piece.start_node)
-    slam = slam_for(params, config, grid.resolution)
+    slam = slam_for(params, config, grid.resolution, seed)
     slam.observers.append(_Narrator(slam))
     _log_setup("run", gvg, params, uncertainty)
     reference = world.reference(relative_to=out)  # the log's (and the summary's) directory
@@ -518,7 +530,9 @@ def _replay(
             else SLAMConfig()
         )
     config = config.with_overrides(**overrides) if overrides else config
-    slam = slam_for(params, config, grid.resolution)
+    # The seed draws only the injected closures' schedule: a log's is read only for those.
+    seed = _seed_of(log.header.seed, source) if config.injection.false_closures else 0
+    slam = slam_for(params, config, grid.resolution, seed)
     slam.observers.append(_Narrator(slam))
     _log_setup(f"replay of {log_path}", gvg, params, log.header.extra.get("uncertainty"))
     slam.start(log.start)
@@ -566,6 +580,14 @@ def _robot_of(robot: dict[str, Any], source: str) -> RobotParams:
                 f"{', '.join(LOG_ROBOT_FIELDS)} (no default describes another robot)"
             )
     return RobotParams.from_dict(robot)
+
+
+def _seed_of(seed: Any, source: str) -> int:
+    """A log header's seed as the SLAM's (it draws the injected closures' schedule): the
+    run's, or 0 for a log without one (a real robot's)."""
+    if seed is None:
+        return 0
+    return check_seed(seed, f"{source}: header field 'seed'")
 
 
 def _log_setup(what: str, gvg: GVG, params: RobotParams, uncertainty: Any) -> None:

@@ -408,6 +408,19 @@ CASES = [
     Case("sweep-world-seed-negative", "sweep", _sweep("--world-seed", "-1"), ("option '--world-seed': -1: must be >= 0",)),
     Case("sweep-uncertainty-nan", "sweep", _sweep("--uncertainty", "0,nan"), ("option '--uncertainty': 'nan' in '0,nan'",)),
     Case("sweep-systematic-malformed", "sweep", _sweep("--systematic", "1,1;3"), ("option '--systematic': expected ED,EB",)),
+    # perception faults and injected closures (issue 14)
+    Case("run-missed-nodes-above-1", "run", _run("--missed-nodes", "1.5"), ("option '--missed-nodes': 1.5: must be a probability in [0, 1]",)),
+    Case("run-spurious-nodes-nan", "run", _run("--spurious-nodes", "nan"), ("option '--spurious-nodes': nan: must be a probability in [0, 1]",)),
+    Case("run-degree-errors-negative", "run", _run("--degree-errors", "-0.1"), ("option '--degree-errors': -0.1: must be a probability",)),
+    Case("run-clutter-inf", "run", _run("--clutter", "inf"), ("option '--clutter': inf: must be a probability",)),
+    Case("run-stop-jitter-negative", "run", _run("--stop-jitter", "-2"), ("option '--stop-jitter': -2.0: must be a finite number >= 0 (metres)",)),
+    Case("run-stop-jitter-nan", "run", _run("--stop-jitter", "nan"), ("option '--stop-jitter': nan: must be a finite number >= 0",)),
+    Case("run-inject-negative", "run", _run("--inject-false-closures", "-1"), ("option '--inject-false-closures': -1: must be an integer in [0, 1000]",)),
+    Case("run-inject-with-robust", "run", _run("--inject-false-closures", "2", "--associator", "robust"), ("injection.false_closures needs association.associator mlda",)),
+    Case("sweep-degree-errors-2", "sweep", _sweep("--degree-errors", "2"), ("option '--degree-errors': 2.0: must be a probability in [0, 1]",)),
+    Case("sweep-stop-jitter-negative", "sweep", _sweep("--stop-jitter", "-0.5"), ("option '--stop-jitter': -0.5: must be a finite number >= 0",)),
+    Case("sweep-inject-too-many", "sweep", _sweep("--inject-false-closures", "5000"), ("option '--inject-false-closures': 5000",)),
+    Case("sweep-of-other-faults", "sweep", _sweep("--clutter", "0.1"), ("sweep.json: this directory holds a sweep of another set of perception faults",)),
 ]  # fmt: skip
 
 

@@ -26,7 +26,7 @@ LIVE_KEYS = [
     "map_node_ate_m", "wall_time_s", "step_time_ms", "rejected_closures", "new_place_test",
     "hypotheses", "calibrations", "calibration", "odometry_model", "config", "uncertainty",
     "seed", "systematic", "world", "status", "truncated_log", "robot", "versions",
-    "ground_truth",
+    "ground_truth", "perception_faults", "injected_false_closures",
 ]  # fmt: skip
 #: A replay's: ``replay_of`` first of the setup keys, ``seed`` before ``uncertainty``.
 REPLAY_KEYS = [
@@ -41,7 +41,12 @@ NESTED_KEYS = {
     "hypotheses": ["max_alive", "forks", "commits", "pruned", "revivals"],
     "calibration": ["dropped_round_trips", "failed_calibrations", "reasons", "drops"],
     "odometry_model": ["E_d", "E_b", "k_r", "k_l"],
-}
+    "perception_faults": ["rates", "drawn", "known_moves_wrong"],
+    "injected_false_closures": [
+        "injected", "detected", "undone", "arrivals_to_detect", "detected_by", "steps",
+        "map_nodes", "wrong_by_truth",
+    ],
+}  # fmt: skip
 PIECE_KEYS = ["rank", "pieces", "nodes", "edges", "left_out_nodes", "start_node", "start_xy"]
 MAP_WORLD_KEYS = ["kind", "path", "sha256", "image_sha256", "piece"]
 CALIBRATION_KEYS = ["step", "round_trips", "E_d", "E_b", "k_r", "k_l"]

@@ -463,6 +463,37 @@ def test_world_kinds_are_part_of_the_sweep_world(serial_sweep, tmp_path):
     assert (again.ran, again.reused) == (0, len(result.records))
 
 
+def test_faults_are_part_of_a_sweeps_identity(serial_sweep, tmp_path):
+    """A directory holds one set of perception faults (sweep.json's ``faults``); one written
+    before faults and the config's injection section existed continues as fault free."""
+    from hsslam.robot.faults import PerceptionFaults
+
+    result, out = serial_sweep
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["faults"] == PerceptionFaults().to_dict()
+    with pytest.raises(SweepError, match="another set of perception faults"):
+        run_sweep(replace(SPEC, faults=PerceptionFaults(clutter=0.1)), out, progress=False)
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    del meta["faults"], meta["config"]["injection"]
+    (old / "sweep.json").write_text(json.dumps(meta))
+    again = run_sweep(SPEC, old, progress=False)
+    assert (again.ran, again.reused) == (0, len(result.records))
+
+
+def test_a_sweep_with_faults_runs_them(tmp_path):
+    from hsslam.robot.faults import PerceptionFaults
+
+    faults = PerceptionFaults(stop_jitter=1.0, clutter=0.05)
+    spec = replace(SPEC, strategies=("rnna",), uncertainties=(0.02,), seeds=1, faults=faults)
+    assert spec.runs()[0].faults == faults
+    result = run_sweep(spec, tmp_path / "faulty", progress=False)
+    assert len(result.records) == 1 and not result.records[0].status.startswith("error")
+    assert (
+        json.loads((tmp_path / "faulty" / "sweep.json").read_text())["faults"] == faults.to_dict()
+    )
+
+
 def test_sweep_of_identical_sparse_worlds(tmp_path):
     spec = replace(
         SPEC, strategies=("rnna",), uncertainties=(0.0,), seeds=1, blocks="identical",

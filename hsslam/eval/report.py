@@ -227,7 +227,67 @@ class RunReport:
             "robot": self.setup.robot.to_dict(),
             "versions": dict(self.versions),
             "ground_truth": self.ground_truth,
+            "perception_faults": self._faults_summary(),
+            "injected_false_closures": self._injection_summary(),
             **self._note(),
+        }
+
+    def _faults_summary(self) -> dict[str, Any]:
+        """The robot's fault rates and, from ground truth, what they did in this run
+        (``drawn``; ``None`` without truth): meet nodes driven through and stops at meet
+        nodes (the chances to miss one), spurious places reached by kind, misread branches,
+        the stops' RMS offset (metres) and the cluttered beams; and the known moves that
+        ended elsewhere than the map said (:mod:`hsslam.eval.metrics`)."""
+        rates = self.setup.robot.faults.to_dict()
+        m = self.metrics
+        if m is None:
+            return {"rates": rates, "drawn": None, "known_moves_wrong": None}
+        truths = [t.truth for t in self.traversals if t.truth is not None]
+        meet = set(self.gvg.meet_nodes)
+        offsets = np.array([t.stop_offset for t in truths], dtype=float).reshape(-1, 2)
+        phantoms = {t.phantom.place: t.phantom.kind for t in truths if t.phantom is not None}
+        drawn = {
+            "meet_nodes_passed": sum(len(t.passed) for t in truths),
+            "meet_node_stops": sum(t.to_node in meet for t in truths),
+            "spurious_nodes": sum(k == "pass" for k in phantoms.values()),
+            "false_branch_dead_ends": sum(k == "dead_end" for k in phantoms.values()),
+            "branches_missed": sum(t.degree_error < 0 for t in truths),
+            "false_branches": sum(t.degree_error > 0 for t in truths),
+            "stop_offset_rms_m": float(np.sqrt(np.mean(np.sum(offsets**2, axis=1))))
+            if len(offsets)
+            else 0.0,
+            "cluttered_beams": sum(t.clutter_beams for t in truths),
+            "beams": sum(len(t.arrival.scan.ranges) for t in self.traversals),
+        }
+        return {"rates": rates, "drawn": drawn, "known_moves_wrong": m.known_wrong}
+
+    def _injection_summary(self) -> dict[str, Any]:
+        """What became of the injected false closures (:mod:`hsslam.slam.injection`; all 0
+        without injection) and, from ground truth, how many of the forced matches were
+        truly wrong (``None`` without truth)."""
+        inj = self.slam_report.injection
+        if inj is None:
+            empty: list[Any] = []
+            return {"injected": 0, "detected": 0, "undone": 0, "arrivals_to_detect": empty,
+                    "detected_by": [], "steps": [], "map_nodes": [], "wrong_by_truth": None}  # fmt: skip
+        wrong = None
+        m = self.metrics
+        if m is not None:
+            truth = dict(zip((t.step for t in self.traversals), self.truths, strict=True))
+            corr = m.correspondence
+            wrong = sum(
+                corr.get(node, truth.get(step)) != truth.get(step)
+                for step, node in zip(inj.steps, inj.nodes, strict=True)
+            )
+        return {
+            "injected": inj.injected,
+            "detected": inj.detected,
+            "undone": inj.undone,
+            "arrivals_to_detect": list(inj.arrivals_to_detect),
+            "detected_by": list(inj.detected_by),
+            "steps": list(inj.steps),
+            "map_nodes": list(inj.nodes),
+            "wrong_by_truth": wrong,
         }
 
     def _robust_summary(self) -> dict[str, Any]:

@@ -11,8 +11,9 @@ A sweep directory holds:
 Started again on the same directory, a sweep skips every run whose row is already in the table
 (a row is written only once its run has finished, so nothing is lost and nothing runs twice);
 rows of runs outside the new grid stay in the table. A directory is tied to one world, base
-config and root seed: a different one is refused rather than mixed in. One sweep at a time may
-write a directory (an advisory lock, released by the system when the process dies).
+config, root seed and set of perception faults: a different one is refused rather than mixed
+in (a ``sweep.json`` written before faults existed ran none). One sweep at a time may write a
+directory (an advisory lock, released by the system when the process dies).
 
 Tables of the same sweep are byte-identical whatever the executor, the number of workers or the
 interruptions, except for the timing columns (:data:`TIMING_COLUMNS`, the last three), which
@@ -31,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hsslam.config import SLAMConfig
 from hsslam.errors import HSSLAMError
 from hsslam.eval.sweep_exec import Executor, check_executor, execute
 from hsslam.eval.sweep_spec import RunSpec, SweepSpec
@@ -45,12 +47,14 @@ from hsslam.eval.sweep_table import (
     record_of_error,
     write_canonical,
 )
+from hsslam.robot.faults import PerceptionFaults
 from hsslam.safeio import read_text
 
 TABLE_NAME = "sweep.csv"
 META_NAME = "sweep.json"
 #: Fields of ``sweep.json`` that must match for a sweep to continue in a directory.
-_IDENTITY = ("world", "config", "root_seed")
+_IDENTITY = ("world", "config", "root_seed", "faults")
+_LABELS = {"root_seed": "root seed", "faults": "set of perception faults"}
 
 
 def run_one(spec: RunSpec) -> SweepRecord:
@@ -77,6 +81,7 @@ def run_one(spec: RunSpec) -> SweepRecord:
             config=spec.config(),
             out=None,
             progress=False,
+            faults=spec.faults,
         )
     except HSSLAMError as exc:
         return record_of_error(spec, exc)
@@ -203,6 +208,7 @@ def sweep_meta(spec: SweepSpec) -> dict[str, Any]:
         "world": spec.world(),
         "config": spec.config.model_dump(mode="json"),
         "root_seed": spec.root_seed,
+        "faults": spec.faults.to_dict(),
         "grid": {
             "strategies": list(spec.strategies),
             "uncertainties": list(spec.uncertainties),
@@ -231,13 +237,28 @@ def _check_meta(out: Path, spec: SweepSpec) -> dict[str, Any]:
         if isinstance(old.get("world"), dict) and "size_m" in old["world"]:
             # sweeps written before the generator had kinds ran the varied grid
             old["world"] = {"blocks": "varied", "layout": "grid", **old["world"]}
+        # Sweeps written before the faults ran none; their config lacks later sections.
+        old.setdefault("faults", PerceptionFaults().to_dict())
+        old["config"] = _current_config(old.get("config"))
         for name in _IDENTITY:
             if old.get(name) != meta[name]:
                 raise SweepError(
-                    f"{path}: this directory holds a sweep of another {name.replace('_', ' ')} "
-                    f"({_short(old.get(name))} here, {_short(meta[name])} asked); use another --out"
+                    f"{path}: this directory holds a sweep of another {_LABELS.get(name, name)} "
+                    f"({_shown(name, old.get(name))} here, {_shown(name, meta[name])} asked); "
+                    "use another --out"
                 )
     return meta
+
+
+def _current_config(config: Any) -> Any:
+    """An older ``sweep.json``'s config as this version writes it (sections added since at
+    their defaults), or as it was when it does not load."""
+    if not isinstance(config, dict):
+        return config
+    try:
+        return SLAMConfig.from_dict(config).model_dump(mode="json")
+    except HSSLAMError:
+        return config
 
 
 def _write_meta(out: Path, spec: SweepSpec, meta: dict[str, Any]) -> None:
@@ -247,6 +268,14 @@ def _write_meta(out: Path, spec: SweepSpec, meta: dict[str, Any]) -> None:
     tmp.write_text(json.dumps(meta, indent=2) + "\n")
     os.replace(tmp, path)
     spec.config.to_yaml(out / "config.yaml")
+
+
+def _shown(name: str, value: Any) -> str:
+    """An identity field in an error: the faults by their rates that are on, others short."""
+    if name == "faults" and isinstance(value, dict):
+        on = [f"{k} {v}" for k, v in value.items() if v]
+        return _short(", ".join(on) or "none")
+    return _short(value)
 
 
 def _short(value: Any) -> str:

@@ -32,6 +32,7 @@ import numpy as np
 
 from hsslam.config import SLAMConfig, Strategy
 from hsslam.errors import ConfigError
+from hsslam.robot.faults import NO_FAULTS, PerceptionFaults
 from hsslam.robot.params import check_systematic, check_uncertainty
 from hsslam.world.hse import BLOCKS, LAYOUTS
 
@@ -65,6 +66,8 @@ class RunSpec:
         Config overrides of this grid point as canonical JSON (``"{}"`` for none).
     blocks, layout
         The generated world's kinds (see :mod:`hsslam.world.hse`; unused with a map).
+    faults
+        The robot's perception faults (the same for every run of a sweep).
     """
 
     map: str | None
@@ -81,6 +84,7 @@ class RunSpec:
     overrides_json: str = "{}"
     blocks: str = "varied"
     layout: str = "grid"
+    faults: PerceptionFaults = NO_FAULTS
 
     @property
     def key(self) -> str:
@@ -148,6 +152,10 @@ class SweepSpec:
         The base SLAM config (its strategy is replaced by each run's).
     overrides
         Config variants, each a mapping of :class:`SLAMConfig` fields (``({},)``: none).
+    faults
+        The robot's perception faults, the same for every run (a sweep directory holds one
+        set: ``sweep.json``'s ``faults``; injected false closures are the base config's
+        ``injection``).
     """
 
     strategies: tuple[str, ...] = ("rnna", "dfs")
@@ -164,9 +172,12 @@ class SweepSpec:
     world_seed: int | None = None
     config: SLAMConfig = field(default_factory=SLAMConfig)
     overrides: tuple[Mapping[str, Any], ...] = ({},)
+    faults: PerceptionFaults = NO_FAULTS
 
     def __post_init__(self) -> None:
         self._check_axes()
+        if not isinstance(self.faults, PerceptionFaults):
+            raise ConfigError(f"sweep: faults must be PerceptionFaults, got {self.faults!r:.60}")
         for name, value, allowed in (
             ("--blocks", self.blocks, BLOCKS),
             ("--layout", self.layout, LAYOUTS),
@@ -250,6 +261,7 @@ class SweepSpec:
                 overrides_json=_canonical_json(dict(over)),
                 blocks=self.blocks,
                 layout=self.layout,
+                faults=self.faults,
             )
 
 

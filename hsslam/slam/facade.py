@@ -12,7 +12,9 @@ ground truth (``Traversal.truth`` is left alone). Its parts, one job each:
 - :class:`~hsslam.slam.robust.RobustAssociator` (``association.associator: robust``):
   every deterministic candidate as a robust closure, instead of MLDA;
 - :class:`~hsslam.slam.calibration.CalibrationSchedule`: when the PC-method re-estimates
-  the odometry, after which every hypothesis re-integrates its factors.
+  the odometry, after which every hypothesis re-integrates its factors;
+- :class:`~hsslam.slam.injection.FalseClosureInjector` (``injection.false_closures``): wrong
+  matches forced at chosen arrivals, and what became of them.
 
 Watching decisions: every callable in ``HSSLAM.observers`` is called after each traversal
 with ``(traversal, arrival, decision)``: the best hypothesis' arrival and MLDA's decision
@@ -22,6 +24,7 @@ for it (``None`` for a move along a known edge).
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable
 
 import gtsam
@@ -39,6 +42,7 @@ from hsslam.slam.association import Association
 from hsslam.slam.calibration import CalibrationSchedule
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.hypothesis import MapHypothesis
+from hsslam.slam.injection import FalseClosureInjector
 from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.records import SLAMError, Visit
 from hsslam.slam.report import NewPlaceStats, SLAMReport
@@ -66,10 +70,19 @@ class HSSLAM:
         The sensor's angular noise on an edge direction (radians).
     range_sigma
         The range sensor's noise (metres).
+    seed
+        The run's seed (an int or a ``SeedSequence``), from which the injected false
+        closures' schedule is drawn (``injection.false_closures``; nothing else is random).
     """
 
     def __init__(
-        self, config: SLAMConfig, odometry: OdometryModel, *, angle_sigma: float, range_sigma: float
+        self,
+        config: SLAMConfig,
+        odometry: OdometryModel,
+        *,
+        angle_sigma: float,
+        range_sigma: float,
+        seed: int | np.random.SeedSequence = 0,
     ) -> None:
         self.config = config
         self.odometry = odometry
@@ -96,8 +109,18 @@ class HSSLAM:
             if config.association.associator == "robust"
             else None
         )
+        self.injector = (
+            FalseClosureInjector(config.injection, seed)
+            if config.injection.false_closures
+            else None
+        )
         stepper = HypothesisStepper(
-            config, frontend, self.association, self.backend, robust=self.robust
+            config,
+            frontend,
+            self.association,
+            self.backend,
+            robust=self.robust,
+            injector=self.injector,
         )
         self.hypotheses = HypothesisTracker(config, stepper, first)
         self.calibration = CalibrationSchedule(config, odometry.wheelbase)
@@ -138,7 +161,7 @@ class HSSLAM:
         odo, cov = self.odometry.relative_pose(traversal.encoders)
         edge = edge_frame(odo, float(self._departure.edge_angles[traversal.slot]))
         log_edge = None if self.edge_prior is None else self.edge_prior.log_density(edge, cov)
-        self.hypotheses.step(traversal, odo, cov, log_edge)
+        self._step_hypotheses(traversal, visit, odo, cov, log_edge)
         if self.hypotheses.revived and self.calibration.calibrations:
             # Revived hypotheses were pruned under an older odometry model, perhaps.
             for h in self.hypotheses.alive:
@@ -161,6 +184,26 @@ class HSSLAM:
             observer(traversal, arrival, decision)
         self.step_times_s.append(time.perf_counter() - began)
         return arrival
+
+    def _step_hypotheses(
+        self,
+        traversal: Traversal,
+        visit: Visit,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        log_edge: float | None,
+    ) -> None:
+        """The tracker's step, with the injector told before which arrival it is and after
+        what the step pruned."""
+        if self.injector is None:
+            self.hypotheses.step(traversal, odo, cov, log_edge)
+            return
+        exploring = self.best.belief.neighbour(visit.node, visit.slot_of[traversal.slot]) is None
+        self.injector.before(traversal.step, exploring)
+        pruned = Counter(self.hypotheses.stepper.pruned)
+        self.hypotheses.step(traversal, odo, cov, log_edge)
+        added = self.hypotheses.stepper.pruned - pruned
+        self.injector.after(traversal.step, self.hypotheses.alive, added, self.hypotheses.revived)
 
     def report(self) -> SLAMReport:
         """The run so far, from the best hypothesis."""
@@ -186,6 +229,7 @@ class HSSLAM:
             odometry=self.odometry,
             hypotheses=self.hypotheses.stats(),
             robust=None if self.robust is None else self.robust.stats(),
+            injection=None if self.injector is None else self.injector.stats(h),
         )
 
     # --- the best hypothesis, for plots, exports and analysis -------------------------------

@@ -61,6 +61,9 @@ class MapHypothesis:
     #: flagged hypothesis is dropped whenever an unflagged one is alive.
     flag: str | None = None
     last_decision: Decision | None = None
+    #: Steps of the injected false closures this interpretation holds
+    #: (:mod:`hsslam.slam.injection`; empty without injection).
+    injected: frozenset[int] = frozenset()
 
     @classmethod
     def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
@@ -84,6 +87,7 @@ class MapHypothesis:
             score=self.score,
             flag=self.flag,
             last_decision=self.last_decision,
+            injected=self.injected,
         )
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:

@@ -8,6 +8,7 @@ import numpy as np
 
 from hsslam.odometry import OdometryModel
 from hsslam.records import Arrival
+from hsslam.slam.injection import InjectionStats
 from hsslam.slam.records import Calibration, CalibrationDrop
 from hsslam.slam.robust import RobustStats
 from hsslam.slam.tracker import HypothesisStats
@@ -49,6 +50,8 @@ class SLAMReport:
     hypotheses: HypothesisStats
     #: The robust associator's account (``association.associator: robust``), else None.
     robust: RobustStats | None = None
+    #: The injected false closures' account (``injection.false_closures``), else None.
+    injection: InjectionStats | None = None
 
     @property
     def max_open_nodes(self) -> int:

@@ -12,6 +12,10 @@ With the single rule one outcome is applied: a match is a loop closure (undone w
 chi-square rejects it, and the arrival becomes a new node), anything else a new node. With the
 multi rule each interpretation kept is applied to a fork of the hypothesis; a closure the
 chi-square rejects drops its fork, and one that makes the map non-planar flags it.
+
+With ``injection.false_closures`` an arrival chosen by the
+:class:`~hsslam.slam.injection.FalseClosureInjector` is first forced to a wrong match; only
+when the back end's chi-square undoes it at once is it decided as above.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from hsslam.robot.records import Traversal
 from hsslam.slam.association import Association, Interpretation
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.hypothesis import MapHypothesis
+from hsslam.slam.injection import FalseClosureInjector
 from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.planarity import genus
 from hsslam.slam.records import SLAMError, Visit
@@ -60,6 +65,7 @@ class HypothesisStepper:
         association: Association,
         backend: MapBackEnd,
         robust: RobustAssociator | None = None,
+        injector: FalseClosureInjector | None = None,
     ) -> None:
         self.config = config
         self.frontend = frontend
@@ -67,6 +73,8 @@ class HypothesisStepper:
         self.backend = backend
         #: The robust associator (``association.associator: robust``), else None.
         self.robust = robust
+        #: Forces the injected false closures (``injection.false_closures``), else None.
+        self.injector = injector
         self.pruned: Counter[str] = Counter()
         self.forks = 0
         #: Why the latest contradicted hypothesis was dropped (for the tracker's error).
@@ -82,11 +90,13 @@ class HypothesisStepper:
         several: bool,
         record: bool,
         log_edge: float | None = None,
+        live: bool = True,
     ) -> list[MapHypothesis]:
         """The hypotheses ``h`` becomes: itself, several forks, or none (contradicted).
         ``several``: other hypotheses are alive; ``record``: this is the best one, whose
         scan tests against certainly different places teach the look-alike rate;
-        ``log_edge``: the edge prior's density of the odometry (scores a new place)."""
+        ``log_edge``: the edge prior's density of the odometry (scores a new place);
+        ``live``: the traversal as it comes (not a revived hypothesis' replay of it)."""
         visit = h.visit
         depart_slot = visit.slot_of[t.slot]
         known = h.belief.neighbour(visit.node, depart_slot)
@@ -104,11 +114,26 @@ class HypothesisStepper:
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         h.last_decision = decision
         move = _Move(t, visit, depart_slot, odo, cov, log_edge)
+        if live and self.injector is not None and self._forced(h, move, decision):
+            return [h]
         if self.config.association.multi_hypothesis:
             return self._branch(h, move, decision)
         match, outcome = self.association.single(decision)
         self._settle(h, move, decision, match, outcome)
         return [h]
+
+    def _forced(self, h: MapHypothesis, m: _Move, decision: Decision) -> bool:
+        """Force the injector's wrong match on ``h`` when this arrival is chosen; ``True``
+        when ``h`` holds it (``False``: none to force, or the chi-square undid it)."""
+        assert self.injector is not None
+        match = self.injector.force(m.t.step, decision)
+        index = m.t.arrival.arrival_index
+        if match is None or h.belief.is_explored(match[0], match[1].entry_slot(index)):
+            return False
+        arrival = Arrival(m.t.step, True, "match", -1, dict(decision.counts))
+        held = self._close(h, m, match, arrival)
+        self.injector.taken(h, m.t.step, match[0], held)
+        return held
 
     def _known(
         self,

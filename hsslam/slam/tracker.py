@@ -111,7 +111,7 @@ class HypothesisTracker:
         if self._keep_pool:
             self._moves.append(m)
         several = len(self.alive) > 1
-        kept, born = self._next(self.alive, m, record=True, bury=move)
+        kept, born = self._next(self.alive, m, record=True, bury=move, live=True)
         self.revived = not kept
         if not kept:
             kept = self._revive(move)
@@ -133,12 +133,18 @@ class HypothesisTracker:
         self._forget()
 
     def _next(
-        self, alive: list[MapHypothesis], m: _Move, *, record: bool, bury: int | None
+        self,
+        alive: list[MapHypothesis],
+        m: _Move,
+        *,
+        record: bool,
+        bury: int | None,
+        live: bool = False,
     ) -> tuple[list[tuple[MapHypothesis, int]], int]:
         """``alive`` advanced by move ``m``, ranked and pruned (each child with its parent's
         rank; empty when every one was contradicted), and how many children there were.
         ``record``: the best one's far scan tests teach the look-alike rate; ``bury``: see
-        :meth:`_prune`."""
+        :meth:`_prune`; ``live``: the move as it comes, not a revival's replay."""
         several = len(alive) > 1
         children: list[tuple[MapHypothesis, int]] = []
         for rank, h in enumerate(alive):
@@ -151,6 +157,7 @@ class HypothesisTracker:
                 several=several,
                 record=record and rank == 0,
                 log_edge=m.log_edge,
+                live=live,
             )
             children.extend((child, rank) for child in kids)
         if not children:
