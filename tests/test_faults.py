@@ -328,3 +328,31 @@ def test_a_split_polyline_keeps_its_length_and_points(fraction):
     assert length(head) == pytest.approx(10.0 * fraction, abs=1e-9)
     assert length(head) + length(tail) == pytest.approx(10.0, abs=1e-9)
     np.testing.assert_array_equal(head[-1], tail[0])
+
+
+# --- runs and logs -----------------------------------------------------------------------------
+
+
+def test_a_faulty_runs_log_replays_as_the_same_run(tmp_path):
+    """The log's header holds the faults (robot.faults) and its records what the robot
+    sensed, so the replay makes the same decisions and the same accounts of the faults."""
+    from hsslam.logs import read_run_log
+    from hsslam.pipeline import WorldSpec, replay, run
+    from tests.helpers import ROOT
+
+    faults = PerceptionFaults(spurious_nodes=0.2, stop_jitter=0.5, clutter=0.05)
+    world = WorldSpec(map=ROOT / "data" / "small_world" / "map.yaml")
+    live = run(
+        world, uncertainty=0.05, seed=3, out=tmp_path / "live", progress=False, faults=faults
+    )
+    header = read_run_log(tmp_path / "live" / "run.mcap").header
+    assert RobotParams.from_dict(header.robot).faults == faults
+    again = replay(tmp_path / "live" / "run.mcap", out=tmp_path / "again", progress=False)
+    assert [(a.outcome, a.map_node) for a in again.slam_report.arrivals] == [
+        (a.outcome, a.map_node) for a in live.slam_report.arrivals
+    ]
+    for key in ("perception_faults", "associations", "map_correct", "node_ate_m"):
+        assert again.summary[key] == live.summary[key], key
+    drawn = live.summary["perception_faults"]["drawn"]
+    assert drawn["spurious_nodes"] >= 1 and drawn["cluttered_beams"] > 0
+    assert drawn["stop_offset_rms_m"] > 0

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import math
-from collections import Counter
 
 import numpy as np
 import pytest
@@ -63,7 +62,7 @@ def schedule(seed: int, n: int, gaps: tuple[int, int], arrivals: int = 400) -> l
             inj.taken(h, step, 2, held=True)
             picked.append(step)
         h.arrivals = [Arrival(step, True, "match" if step == 10 else "new", 1)]
-        inj.after(step, [h], Counter(), revived=False)
+        inj.after(step, [h], [], revived=False)
     return picked
 
 
@@ -80,15 +79,15 @@ def test_injections_come_after_the_first_closure_at_seeded_gaps():
 def test_a_closure_no_live_hypothesis_holds_is_detected_and_why():
     inj = FalseClosureInjector(InjectionConfig(false_closures=1, min_gap=1, max_gap=1), 0)
     h, other = _Stub("match"), _Stub()
-    inj.after(0, [h], Counter(), revived=False)  # the first closure: countdown 1
+    inj.after(0, [h], [], revived=False)  # the first closure: countdown 1
     inj.before(1, exploring=True)
     inj.taken(h, 1, 9, held=True)
-    inj.after(1, [h, other], Counter(), revived=False)
+    inj.after(1, [h, other], [], revived=False)
     for step in (2, 3):
         inj.before(step, exploring=True)
-        inj.after(step, [h, other], Counter(), revived=False)
+        inj.after(step, [h, other], [(other, "ratio")], revived=False)  # not a holder
     inj.before(4, exploring=True)
-    inj.after(4, [other], Counter({"chi2": 1, "ratio": 0}), revived=False)  # h pruned
+    inj.after(4, [other], [(h, "chi2")], revived=False)  # the holder's known move failed
     stats = inj.stats(other)
     assert (stats.injected, stats.detected, stats.undone) == (1, 1, 1)
     assert stats.arrivals_to_detect == (3,) and stats.detected_by == ("chi2",)
@@ -119,6 +118,9 @@ def test_forced_closures_are_reported_and_truly_wrong(injected):
     assert s["injected"] == 3 == len(s["steps"]) == len(s["arrivals_to_detect"])
     assert s["wrong_by_truth"] == 3  # every forced node is another place than the robot's
     assert s["detected"] == sum(n is not None for n in s["arrivals_to_detect"])
+    for after, by in zip(s["arrivals_to_detect"], s["detected_by"], strict=True):
+        assert (after is None) == (by is None)
+        assert by != "closure_chi2" or after == 0  # the back end's test is at once
     assert s["undone"] >= s["detected"]  # a detected one is in no live map
     # One the SLAM kept is a wrong association in the final map.
     assert injected.summary["associations"]["false_match"] >= s["injected"] - s["undone"]

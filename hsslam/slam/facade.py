@@ -24,7 +24,6 @@ for it (``None`` for a move along a known edge).
 from __future__ import annotations
 
 import time
-from collections import Counter
 from collections.abc import Callable
 
 import gtsam
@@ -194,16 +193,15 @@ class HSSLAM:
         log_edge: float | None,
     ) -> None:
         """The tracker's step, with the injector told before which arrival it is and after
-        what the step pruned."""
+        what the step dropped."""
         if self.injector is None:
             self.hypotheses.step(traversal, odo, cov, log_edge)
             return
         exploring = self.best.belief.neighbour(visit.node, visit.slot_of[traversal.slot]) is None
         self.injector.before(traversal.step, exploring)
-        pruned = Counter(self.hypotheses.stepper.pruned)
         self.hypotheses.step(traversal, odo, cov, log_edge)
-        added = self.hypotheses.stepper.pruned - pruned
-        self.injector.after(traversal.step, self.hypotheses.alive, added, self.hypotheses.revived)
+        tracker = self.hypotheses
+        self.injector.after(traversal.step, tracker.alive, tracker.dropped, tracker.revived)
 
     def report(self) -> SLAMReport:
         """The run so far, from the best hypothesis."""

@@ -16,21 +16,26 @@ the most plausible of the wrong matches, as a perceptual alias would be. Only wh
 sensed marks it wrong (MLDA's own tests); ground truth checks it afterwards, in ``eval``.
 
 What the SLAM does with it. The forced match goes to the back end like any closure: when the
-chi-square rejects it there and then it is undone (detected after 0 arrivals, ``chi2``) and
-the arrival is decided as MLDA decides it. Otherwise the hypothesis holds it, with nothing
+chi-square rejects it there and then it is undone (detected after 0 arrivals,
+``closure_chi2``) and
+the arrival is decided as MLDA decides it: the closure is tried on a fork of the hypothesis,
+dropped on rejection, so that a rejected injection leaves no trace in the graph (iSAM2's
+factor removal would leave a relinearised graph, and later decisions would drift). Otherwise the hypothesis holds it, with nothing
 added to its score (a forced match is no evidence), and from then on lives or dies by the
 usual tests: a known move outside the gate, a topology contradiction (then the revival of a
 hypothesis pruned before, which re-decides the arrival unforced), non-planarity, the ratio to
 the other hypotheses.
 
 Accounting (:class:`InjectionStats`). An injection is **detected** when no live hypothesis
-holds it any more: after how many arrivals, and by what (the reasons the tracker pruned for
-at that step, or ``revival``); **undone** when the final best hypothesis does not hold it.
+holds it any more: after how many arrivals, and by what (why the tracker dropped the last
+hypotheses holding it: ``chi2`` a known move outside the gate, ``topology``, ``planarity``,
+``ratio``, ``bound``, with ``revival`` when every live one was contradicted; or
+``closure_chi2``, the back end's test of the closure itself); **undone** when the final best
+hypothesis does not hold it.
 """
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -134,12 +139,13 @@ class FalseClosureInjector:
         self,
         step: int,
         alive: Sequence[MapHypothesis],
-        pruned: Counter[str],
+        dropped: Sequence[tuple[MapHypothesis, str]],
         revived: bool,
     ) -> None:
         """After traversal ``step``: schedule (the first closure starts the countdown, an
-        injection made restarts it) and detect (``pruned``: the tracker's prune counts added
-        at this step; ``revived``: every live hypothesis was contradicted)."""
+        injection made restarts it) and detect (``dropped``: the hypotheses the tracker
+        dropped at this step and why; ``revived``: every live one was contradicted and
+        pruned ones were revived)."""
         best = alive[0]
         last = best.arrivals[-1] if best.arrivals else None
         if self.countdown is None and last is not None and last.outcome == "match":
@@ -149,13 +155,15 @@ class FalseClosureInjector:
             self.remaining -= 1
             self.countdown = self._gap()
             if not made.held:
-                made.detected_after, made.by = 0, "chi2"
+                made.detected_after, made.by = 0, "closure_chi2"
         for inj in self.injections:
-            if inj.held and inj.detected_after is None:
-                if not any(inj.step in h.injected for h in alive):
-                    inj.detected_after = step - inj.step
-                    reasons = ["revival"] if revived else [k for k, n in pruned.items() if n]
-                    inj.by = "+".join(reasons) or "unknown"
+            if not inj.held or inj.detected_after is not None:
+                continue
+            if any(inj.step in h.injected for h in alive):
+                continue
+            inj.detected_after = step - inj.step
+            why = sorted({reason for h, reason in dropped if inj.step in h.injected})
+            inj.by = "+".join(["revival", *why] if revived else why) or "unknown"
 
     def _gap(self) -> int:
         return int(self.rng.integers(self.config.min_gap, self.config.max_gap + 1))

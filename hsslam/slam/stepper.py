@@ -14,8 +14,9 @@ multi rule each interpretation kept is applied to a fork of the hypothesis; a cl
 chi-square rejects drops its fork, and one that makes the map non-planar flags it.
 
 With ``injection.false_closures`` an arrival chosen by the
-:class:`~hsslam.slam.injection.FalseClosureInjector` is first forced to a wrong match; only
-when the back end's chi-square undoes it at once is it decided as above.
+:class:`~hsslam.slam.injection.FalseClosureInjector` is first forced to a wrong match, on a
+fork; only when the back end's chi-square rejects it at once (the fork is dropped) is it
+decided as above.
 """
 
 from __future__ import annotations
@@ -114,26 +115,29 @@ class HypothesisStepper:
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         h.last_decision = decision
         move = _Move(t, visit, depart_slot, odo, cov, log_edge)
-        if live and self.injector is not None and self._forced(h, move, decision):
-            return [h]
+        forced = self._forced(h, move, decision) if live and self.injector else None
+        if forced is not None:
+            return [forced]
         if self.config.association.multi_hypothesis:
             return self._branch(h, move, decision)
         match, outcome = self.association.single(decision)
         self._settle(h, move, decision, match, outcome)
         return [h]
 
-    def _forced(self, h: MapHypothesis, m: _Move, decision: Decision) -> bool:
-        """Force the injector's wrong match on ``h`` when this arrival is chosen; ``True``
-        when ``h`` holds it (``False``: none to force, or the chi-square undid it)."""
+    def _forced(self, h: MapHypothesis, m: _Move, decision: Decision) -> MapHypothesis | None:
+        """The injector's wrong match forced on a fork of ``h`` when this arrival is chosen;
+        ``None`` when there is none to force or the chi-square rejects it, and ``h`` is then
+        as it was (the fork is dropped: no trace of the attempt in its graph)."""
         assert self.injector is not None
         match = self.injector.force(m.t.step, decision)
         index = m.t.arrival.arrival_index
         if match is None or h.belief.is_explored(match[0], match[1].entry_slot(index)):
-            return False
+            return None
+        trial = h.fork()
         arrival = Arrival(m.t.step, True, "match", -1, dict(decision.counts))
-        held = self._close(h, m, match, arrival)
-        self.injector.taken(h, m.t.step, match[0], held)
-        return held
+        held = self._close(trial, m, match, arrival, undo=False)
+        self.injector.taken(trial, m.t.step, match[0], held)
+        return trial if held else None
 
     def _known(
         self,

@@ -94,6 +94,10 @@ class HypothesisTracker:
         self._moves: list[_Move] = []  # the moves since the oldest grave's
         self._first_move = 0  # index of self._moves[0]
         self._offset = 0.0  # the scores taken out by commits
+        #: The hypotheses the latest step dropped, each with why (a reason of
+        #: :data:`PRUNE_REASONS`; a closure rejected in a fork made for it drops no
+        #: hypothesis that lived).
+        self.dropped: list[tuple[MapHypothesis, str]] = []
 
     @property
     def best(self) -> MapHypothesis:
@@ -108,6 +112,7 @@ class HypothesisTracker:
         hypothesis is contradicted."""
         move = self._first_move + len(self._moves)
         m = _Move(t, odo, cov, log_edge)
+        self.dropped = []
         if self._keep_pool:
             self._moves.append(m)
         several = len(self.alive) > 1
@@ -159,6 +164,8 @@ class HypothesisTracker:
                 log_edge=m.log_edge,
                 live=live,
             )
+            if not kids:
+                self.dropped.append((h, "topology"))
             children.extend((child, rank) for child in kids)
         if not children:
             return [], 0
@@ -199,13 +206,16 @@ class HypothesisTracker:
                 if h.flag is not None:
                     pruned[h.flag] += 1
                     dropped.append(h)
+                    self.dropped.append((h, h.flag))
             ranked = clean
         floor = ranked[0][0].score - self.log_ratio
         kept = [c for c in ranked if c[0].score >= floor]
         dropped.extend(h for h, _ in ranked if h.score < floor)
+        self.dropped.extend((h, "ratio") for h, _ in ranked if h.score < floor)
         pruned["ratio"] += len(ranked) - len(kept)
         pruned["bound"] += max(0, len(kept) - self.bound)
         dropped.extend(h for h, _ in kept[self.bound :])
+        self.dropped.extend((h, "bound") for h, _ in kept[self.bound :])
         if bury is not None and self._keep_pool:
             # Worst first, so that the pool's bound drops the least likely of a step.
             dropped.sort(key=lambda h: h.score)
