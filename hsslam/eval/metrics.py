@@ -245,8 +245,13 @@ def expand_map_edges(
     for k, (a, b) in enumerate(map_edges):
         inside = () if edge_passed is None else tuple(edge_passed[k])
         path = [corr[a], *inside, corr[b]]
-        steps.update(tuple(sorted(pair)) for pair in itertools.pairwise(path))
+        steps.update(_step(p, q) for p, q in itertools.pairwise(path))
     return steps
+
+
+def _step(p: int, q: int) -> tuple[int, int]:
+    """An undirected step between two places, as a sorted pair."""
+    return (p, q) if p <= q else (q, p)
 
 
 def contract_phantoms(
@@ -268,12 +273,12 @@ def contract_phantoms(
         if len(others) != want:
             return None
         for q in others:
-            pair = tuple(sorted((place, q)))
+            pair = _step(place, q)
             out[pair] -= 1
             if not out[pair]:
                 del out[pair]
         if want == 2:
-            out[tuple(sorted(others))] += 1
+            out[_step(others[0], others[1])] += 1
     return out
 
 
@@ -287,11 +292,11 @@ def map_edge_passed(
     nodes, in order (a map edge no arrival made, e.g. a robust closure, has none)."""
     made: dict[tuple[int, int], list[tuple[int, ...]]] = {}
     here = 0
-    for i, a in enumerate(arrivals):
-        if a.through_unexplored and a.outcome in _LINKING:
-            made.setdefault((here, a.map_node), []).append(places.passed_of(i))
-        here = a.map_node
-    out = []
+    for i, arrival in enumerate(arrivals):
+        if arrival.through_unexplored and arrival.outcome in _LINKING:
+            made.setdefault((here, arrival.map_node), []).append(places.passed_of(i))
+        here = arrival.map_node
+    out: list[tuple[int, ...]] = []
     for a, b in map_edges:
         if made.get((a, b)):
             out.append(made[(a, b)].pop(0))

@@ -131,7 +131,9 @@ class HypothesisStepper:
         assert self.injector is not None
         match = self.injector.force(m.t.step, decision)
         index = m.t.arrival.arrival_index
-        if match is None or h.belief.is_explored(match[0], match[1].entry_slot(index)):
+        if match is None or index is None:  # (an arrival always has its index)
+            return None
+        if h.belief.is_explored(match[0], match[1].entry_slot(index)):
             return None
         trial = h.fork()
         arrival = Arrival(m.t.step, True, "match", -1, dict(decision.counts))
