@@ -444,7 +444,7 @@ class _Scripted:
         self.pruned: Counter[str] = Counter()
         self.forks = 0
 
-    def advance(self, h, t, odo, cov, *, several, record, log_edge=None):
+    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
         if not record:
             return []
         out = []
@@ -497,7 +497,7 @@ class _Story:
         self.last_contradiction = "scripted"
         self.move = 0
 
-    def advance(self, h, t, odo, cov, *, several, record, log_edge=None):
+    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
         out = []
         for label, delta in self.script[(h.label, t.step)]:
             c = h.fork()
