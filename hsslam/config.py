@@ -184,7 +184,7 @@ class AssociationConfig(_Section):
         place" the only interpretation: a duplicate node nothing later could undo. On by
         default: warehouse032 (the sweep's seeds 0-2, u = 0.02-0.2) maps right on 10 of 12
         with it (all 9 at u = 0.02-0.1), 7 of 12 without (an earlier version); identical
-        blocks 10 of 10 at u = 0.05 and 0.1 both ways. Where scans are
+        blocks 10 of 10 at each of u = 0.02, 0.05, 0.1, 0.2 with it, as without. Where scans are
         unique (``f = 0``) it does nothing. False: a failed scan rules a match out.
     doubt_unique_scans
         Multi-hypothesis, while no look-alike has been seen (``f``'s lower bound 0): keep "a
