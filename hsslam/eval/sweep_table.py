@@ -31,6 +31,7 @@ from hsslam.safeio import open_regular
 
 if TYPE_CHECKING:
     from hsslam.eval.report import RunReport
+    from hsslam.slam.tracker import HypothesisStats
 
 
 @dataclass(frozen=True)
@@ -154,11 +155,8 @@ def record_from_report(spec: RunSpec, report: RunReport) -> SweepRecord:
     )
 
 
-def _hypothesis_fields(h: Any) -> dict[str, int]:
-    """The ``hypotheses_*`` columns of a run's :class:`~hsslam.slam.tracker.HypothesisStats`
-    (all 0 for a run without them: the single rule or the robust associator)."""
-    if h is None:
-        return {}
+def _hypothesis_fields(h: HypothesisStats) -> dict[str, int]:
+    """The ``hypotheses_*`` columns of a run's :class:`~hsslam.slam.tracker.HypothesisStats`."""
     return {
         "hypotheses_max_alive": int(h.max_alive),
         "hypotheses_forks": int(h.forks),

@@ -86,6 +86,13 @@ def check_sigma(value: Any, field: str) -> float:
     return float(value)
 
 
+def first_unknown_field(cls: type, data: dict[str, Any]) -> str | None:
+    """The first (sorted) key of ``data`` that is not a field of dataclass ``cls``, or
+    ``None``: what a ``from_dict`` refuses."""
+    unknown = sorted(str(k) for k in set(data) - {f.name for f in fields(cls)})
+    return unknown[0] if unknown else None
+
+
 @dataclass(frozen=True)
 class PerceptionFaults:
     """The fault rates of a simulated robot (see the module docstring); all 0: none.
@@ -131,10 +138,9 @@ class PerceptionFaults:
         """Inverse of :meth:`to_dict`; unknown fields raise :class:`RobotError`."""
         if not isinstance(data, dict):
             raise RobotError(f"robot params: field 'faults' must be a mapping, got {data!r:.40}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise RobotError(f"robot params: unknown field 'faults.{str(unknown[0])[:40]}'")
+        unknown = first_unknown_field(cls, data)
+        if unknown is not None:
+            raise RobotError(f"robot params: unknown field 'faults.{unknown[:40]}'")
         return cls(**data)
 
 

@@ -23,13 +23,13 @@ floor (``cov_floor``) alone so that it stays invertible.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from hsslam.errors import RobotError
-from hsslam.robot.faults import PerceptionFaults
+from hsslam.robot.faults import PerceptionFaults, first_unknown_field
 from hsslam.robot.kinematics import SystematicError, wheels_along_polyline
 
 #: The odometry uncertainty ``u`` a simulated robot may have: ``0 <= u < 1``. At ``u = 1`` the
@@ -213,10 +213,9 @@ class RobotParams:
         """Inverse of :meth:`to_dict`; unknown or malformed fields raise :class:`RobotError`."""
         if not isinstance(data, dict):
             raise RobotError(f"robot params: expected a mapping, got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise RobotError(f"robot params: unknown field '{unknown[0]}'")
+        unknown = first_unknown_field(cls, data)
+        if unknown is not None:
+            raise RobotError(f"robot params: unknown field '{unknown}'")
         kwargs = dict(data)
         if "systematic" in kwargs:
             sys_data = kwargs["systematic"]
