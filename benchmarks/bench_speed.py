@@ -105,7 +105,7 @@ def growth_exponent(points: list[tuple[int, float]]) -> float:
     ys = [math.log(w) for _, w in points]
     mx, my = statistics.fmean(xs), statistics.fmean(ys)
     sxx = sum((x - mx) ** 2 for x in xs)
-    return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx
+    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx
 
 
 def parse_growth(text: str) -> list[tuple[int, float]]:
@@ -162,7 +162,17 @@ def main() -> None:
             t = timed_run(
                 "HEAD",
                 neutral,
-                [*u, "--seed", "0", "--blocks", "varied", "--nodes", str(nodes), "--size-m", repr(size)],
+                [
+                    *u,
+                    "--seed",
+                    "0",
+                    "--blocks",
+                    "varied",
+                    "--nodes",
+                    str(nodes),
+                    "--size-m",
+                    repr(size),
+                ],
                 root / f"g{nodes}",
                 0,
             )
