@@ -115,6 +115,14 @@ class AssociationConfig(_Section):
         the simulated scan is cast on a grid, so a wall seen from two headings is sampled at
         different points of its cell staircase (on the 2 m default world, sensor noise alone
         rejects a third of true revisits).
+    stop_sigma
+        How far the robot stops from a meet point, 1 sigma per axis (metres; 0: on it, the
+        paper's assumption). A property of the robot's node detection that its owner states,
+        as the odometry's random-error coefficients: a map node is the meet point, so every
+        odometry factor gains ``2 stop_sigma^2`` of position variance (a stop at either end;
+        isotropic, so in any frame) and the scan test's offset prior widens to
+        ``hypot(0.25, sqrt 2 stop_sigma)`` (two stops apart). The simulator's
+        ``--stop-jitter`` is the truth; this is the SLAM's belief.
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
@@ -231,6 +239,8 @@ class AssociationConfig(_Section):
     scan_test: bool = True
     # Map cells in [0, 10]: more blurs the scan test past any wall's position.
     scan_cells: float = Field(0.25, ge=0.0, le=10.0)
+    # Metres in [0, 100]: a robot that stops farther than that from a junction is not at it.
+    stop_sigma: float = Field(0.0, ge=0.0, le=100.0)
     new_place_test: bool = True
     # [1, 10 000]: a run of the default world makes a few hundred such tests.
     new_place_min_tests: int = Field(10, ge=1, le=10_000)

@@ -109,6 +109,11 @@ class OdometryModel:
     floor
         ``(sigma_xy, sigma_theta)`` (metres, radians) added in quadrature to the covariance
         diagonal, so that it stays invertible with ``k = 0``.
+    stop_sigma
+        How far the robot stops from a meet point, 1 sigma per axis (metres): the relative
+        pose of two meet points is the odometry between the two stops plus an isotropic
+        position error of ``2 stop_sigma^2`` (both ends; isotropic in every frame, so added
+        to the local covariance as it is).
     """
 
     wheelbase: float
@@ -116,6 +121,7 @@ class OdometryModel:
     k_r: float = 0.0
     k_l: float = 0.0
     floor: tuple[float, float] = (1e-3, 1e-5)
+    stop_sigma: float = 0.0
 
     def relative_pose(self, encoders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Relative pose ``(x, y, theta)`` and its covariance in gtsam's tangent space at that
@@ -131,7 +137,11 @@ class OdometryModel:
             second_order=True,
             floor=self.floor,
         )
-        return pose, additive_to_local(cov, pose[2])
+        local = additive_to_local(cov, pose[2])
+        if self.stop_sigma > 0.0:
+            stops = 2.0 * self.stop_sigma**2
+            local = local + np.diag([stops, stops, 0.0])
+        return pose, local
 
     def with_calibration(
         self, systematic: SystematicError, k_r: float | None = None, k_l: float | None = None

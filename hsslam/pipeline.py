@@ -282,6 +282,7 @@ def slam_for(
         k_r=params.k_r,
         k_l=params.k_l,
         floor=floor,
+        stop_sigma=config.association.stop_sigma,
     )
     scan_sigma = math.hypot(params.range_sigma, config.association.scan_cells * map_resolution)
     return HSSLAM(config, model, angle_sigma=params.angle_sigma, range_sigma=scan_sigma, seed=seed)

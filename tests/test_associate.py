@@ -487,6 +487,27 @@ def test_scan_wrong_heading_of_a_symmetric_node_fails_and_offset_is_recovered():
     assert good.beams < N_BEAMS
 
 
+def test_a_stop_metres_off_the_meet_point_passes_with_the_stop_prior():
+    """Two stops at one T 2.1 m apart (1.5 m on each axis; a robot that stops within 1.5 m
+    per axis, 1 sigma): the fit finds the true offset either way, but with the default
+    offset prior (a cell, 0.25 m) its prior term, 72, fails the same place at a few
+    per cent; with the prior that ``association.stop_sigma`` = 1.5 m gives
+    (``hypot(0.25, sqrt 2 * 1.5)``) it passes. (At a + crossing the two stops see the arms
+    past different corners, so the scans differ by more than an offset: p ~ 1e-37 either
+    way. The stop prior cannot help there.)"""
+    from hsslam.associate.scan import SCAN_SIGMA_OFFSET
+
+    rng = np.random.default_rng(11)
+    stored = stored_scan(WORLDS["T"], rng)
+    pose = np.array([1.5, -1.5, 0.3])
+    scan = cast(WORLDS["T"], pose, rng, 0.05)
+    tight = scan_test(scan, 0.3, stored, 0.05, sigma_offset=SCAN_SIGMA_OFFSET)
+    wide = scan_test(scan, 0.3, stored, 0.05, sigma_offset=math.hypot(0.25, math.sqrt(2) * 1.5))
+    assert tight.p_value < 0.05
+    assert wide.p_value > 0.5
+    np.testing.assert_allclose(wide.offset[:2], pose[:2], atol=0.05)
+
+
 # ------------------------------------------------------------------------------ mlda
 
 

@@ -108,3 +108,23 @@ def test_model_is_consistent_on_simulated_traversals_at_twenty_percent():
     d2 = np.array(d2)
     assert 2.0 < d2.mean() < 4.0
     assert np.mean(d2 > 16.27) < 0.03  # the 99.9 % bound of chi-square(3)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    sigma=st.floats(0.01, 5.0),
+    turn=st.floats(-0.02, 0.02),
+    steps=st.integers(5, 200),
+)
+def test_the_stop_error_adds_two_stops_of_isotropic_position_variance(sigma, turn, steps):
+    """``stop_sigma``: the relative pose of two meet points is the odometry between two
+    stops plus ``2 sigma^2`` on each position axis and nothing on the heading, whatever
+    the path (isotropic, so the same in the local frame)."""
+    enc = np.column_stack([np.full(steps, 0.1 + turn), np.full(steps, 0.1 - turn)])
+    plain = OdometryModel(0.5, k_r=1e-3, k_l=1e-3)
+    stops = OdometryModel(0.5, k_r=1e-3, k_l=1e-3, stop_sigma=sigma)
+    (p0, c0), (p1, c1) = plain.relative_pose(enc), stops.relative_pose(enc)
+    np.testing.assert_array_equal(p0, p1)
+    np.testing.assert_allclose(c1 - c0, np.diag([2 * sigma**2, 2 * sigma**2, 0.0]), atol=1e-12)
+    # Kept through a re-calibration.
+    assert stops.with_calibration(stops.systematic).stop_sigma == sigma

@@ -40,7 +40,7 @@ from hsslam.associate.deterministic import alignments_per_candidate
 from hsslam.associate.novelty import FAR_D2
 from hsslam.associate.odometry import OdometryTest
 from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
-from hsslam.associate.scan import scan_probability
+from hsslam.associate.scan import SCAN_SIGMA_OFFSET, scan_probability
 from hsslam.robot.records import Observation, Scan
 
 
@@ -147,7 +147,7 @@ def mlda(
     sigma_range: float,
     gamma_o: float,
     gamma_s: float,
-    sigma_offset: float = 0.25,
+    sigma_offset: float = SCAN_SIGMA_OFFSET,
     sigma_heading: float = 0.05,
     use_scan: bool = True,
     log_new_place: float | None = None,

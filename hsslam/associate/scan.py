@@ -54,6 +54,9 @@ from hsslam.associate.records import TWO_PI, AssociationError
 from hsslam.backend.gate import chi2_sf
 from hsslam.robot.records import Scan
 
+#: Default prior standard deviation (metres) of the offset between two stops at one place:
+#: about a cell of the map the GVG was extracted from.
+SCAN_SIGMA_OFFSET = 0.25
 #: Fewer valid beams than this: the scan test has no evidence and returns p = 1.
 MIN_BEAMS = 8
 #: A return closer than this fraction of max_range conflicts with a no-return beam.
@@ -272,7 +275,7 @@ def scan_test(
     sig_scan: Scan,
     sigma_range: float,
     *,
-    sigma_offset: float = 0.25,
+    sigma_offset: float = SCAN_SIGMA_OFFSET,
     sigma_heading: float = 0.05,
     trim: float = 0.05,
     iterations: int = 6,

@@ -39,7 +39,7 @@ from hsslam.associate import Alignment, Candidate, Decision, NodeSignature, mlda
 from hsslam.associate.mlda import ScanCache
 from hsslam.associate.novelty import EdgePrior, NewPlaceModel, log_vacancy, place_density
 from hsslam.associate.odometry import GraphOdometryTest
-from hsslam.associate.scan import scan_probability
+from hsslam.associate.scan import SCAN_SIGMA_OFFSET, scan_probability
 from hsslam.config import SLAMConfig
 from hsslam.robot.records import Observation, Traversal
 from hsslam.slam.frontend import ArrivalFrontend
@@ -71,6 +71,9 @@ class Association:
         self.cfg = config.association
         self.frontend = frontend
         self.range_sigma = float(range_sigma)
+        #: The scan test's offset prior: a cell-sized stop error, and two stops' error
+        #: (``association.stop_sigma``) apart.
+        self.sigma_offset = math.hypot(SCAN_SIGMA_OFFSET, math.sqrt(2.0) * self.cfg.stop_sigma)
         self.angle_tol = config.resolved_angle_tolerance(frontend.angle_sigma)
         self.new_place = new_place
         self._scans = ScanCache()
@@ -107,6 +110,7 @@ class Association:
             test,
             angle_tol=self.angle_tol,
             sigma_range=self.range_sigma,
+            sigma_offset=self.sigma_offset,
             gamma_o=cfg.gamma_o,
             gamma_s=cfg.gamma_s,
             use_scan=cfg.scan_test,
@@ -255,7 +259,9 @@ class Association:
         key = (signature.scan, heading)
         p = self._scans.get(obs.scan, key)
         if p is None:
-            p = scan_probability(obs.scan, heading, signature.scan, self.range_sigma)
+            p = scan_probability(
+                obs.scan, heading, signature.scan, self.range_sigma, sigma_offset=self.sigma_offset
+            )
             self._scans.put(obs.scan, key, p)
         score = -math.log(f)
         if p > cfg.gamma_s:
