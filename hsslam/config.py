@@ -122,7 +122,12 @@ class AssociationConfig(_Section):
         odometry factor gains ``2 stop_sigma^2`` of position variance (a stop at either end;
         isotropic, so in any frame) and the scan test's offset prior widens to
         ``hypot(0.25, sqrt 2 stop_sigma)`` (two stops apart). The simulator's
-        ``--stop-jitter`` is the truth; this is the SLAM's belief.
+        ``--stop-jitter`` is the truth; this is the SLAM's belief. Measured, it is not
+        enough for the SLAM to cope with stop jitter (varied world, u = 0.2, seed 0: jitter
+        0.5 m, 63.7 % right with it and without; 1 m, 54 % with, 78 % without): true
+        revisits fail the odometry gate at ``d2`` 31-109 (0.4-1.4 m between the stops), and
+        this term moves ``d2`` by under 1 %, so the excess is in the heading, not the
+        position (not traced further).
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
