@@ -125,9 +125,12 @@ class AssociationConfig(_Section):
         ``--stop-jitter`` is the truth; this is the SLAM's belief. Measured, it is not
         enough for the SLAM to cope with stop jitter (varied world, u = 0.2, seed 0: jitter
         0.5 m, 63.7 % right with it and without; 1 m, 54 % with, 78 % without): true
-        revisits fail the odometry gate at ``d2`` 31-109 (0.4-1.4 m between the stops), and
-        this term moves ``d2`` by under 1 %, so the excess is in the heading, not the
-        position (not traced further).
+        revisits fail the odometry gate at ``d2`` 31-109 with innovations of 300-500 m and
+        1-2.6 rad, 2-4 sigma on each axis (60-node varied world, seed 1, 150 traversals;
+        without jitter every revisit there matches), far beyond the stops' metre: the
+        jittered stops (a turn on the spot to the offset point and back) add odometry error
+        that the covariance does not hold, and this term moves ``d2`` by under 1 %. Not
+        traced further.
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
