@@ -123,14 +123,14 @@ class AssociationConfig(_Section):
         isotropic, so in any frame) and the scan test's offset prior widens to
         ``hypot(0.25, sqrt 2 stop_sigma)`` (two stops apart). The simulator's
         ``--stop-jitter`` is the truth; this is the SLAM's belief. Measured, it is not
-        enough for the SLAM to cope with stop jitter (varied world, u = 0.2, seed 0: jitter
-        0.5 m, 63.7 % right with it and without; 1 m, 54 % with, 78 % without): true
-        revisits fail the odometry gate at ``d2`` 31-109 with innovations of 300-500 m and
-        1-2.6 rad, 2-4 sigma on each axis (60-node varied world, seed 1, 150 traversals;
-        without jitter every revisit there matches), far beyond the stops' metre: the
-        jittered stops (a turn on the spot to the offset point and back) add odometry error
-        that the covariance does not hold, and this term moves ``d2`` by under 1 %. Not
-        traced further.
+        enough for the SLAM to cope with stop jitter: what breaks first is the PC-method
+        (varied world, u = 0.2, seed 0, jitter 0.5 m: 63.7 % right with or without this, E_b
+        estimated 0.84 for a true 1.0; with ``--no-calibration`` every association right and
+        the map right). A jittered round trip does not end in a turn of pi: the robot bends
+        to its stop, turns back to the meet point, drives there and turns onto the way back
+        (:mod:`hsslam.calibrate.roundtrip` rejects most such trips and is biased by the rest:
+        E_b 1.010 from 3 of 40 at 0.5 m, 0.78 from 4 of 40 at 2 m, for a true 1.05). At
+        2 m the scan test fails true revisits too (138 of 145 misses).
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
