@@ -121,16 +121,16 @@ class AssociationConfig(_Section):
         as the odometry's random-error coefficients: a map node is the meet point, so every
         odometry factor gains ``2 stop_sigma^2`` of position variance (a stop at either end;
         isotropic, so in any frame) and the scan test's offset prior widens to
-        ``hypot(0.25, sqrt 2 stop_sigma)`` (two stops apart). The simulator's
-        ``--stop-jitter`` is the truth; this is the SLAM's belief. Measured, it is not
-        enough for the SLAM to cope with stop jitter: what breaks first is the PC-method
-        (varied world, u = 0.2, seed 0, jitter 0.5 m: 63.7 % right with or without this, E_b
-        estimated 0.84 for a true 1.0; with ``--no-calibration`` every association right and
-        the map right). A jittered round trip does not end in a turn of pi: the robot bends
-        to its stop, turns back to the meet point, drives there and turns onto the way back
-        (:mod:`hsslam.calibrate.roundtrip` rejects most such trips and is biased by the rest:
-        E_b 1.010 from 3 of 40 at 0.5 m, 0.78 from 4 of 40 at 2 m, for a true 1.05). At
-        2 m the scan test fails true revisits too (138 of 145 misses).
+        ``hypot(0.25, sqrt 2 stop_sigma)`` (two stops apart), and the PC-method trims the
+        ends of its round trips by three sigma of a stop's radial offset (``3 sqrt 2
+        stop_sigma``; :mod:`hsslam.calibrate.roundtrip`): a jittered round trip does not end in
+        a turn of pi (the robot bends to its stop, turns back to the meet point and onto the
+        way back), and the plain split rejects most such trips and is biased by the rest. The
+        simulator's ``--stop-jitter`` is the truth; this is the SLAM's belief. Measured
+        (varied world, u = 0.2, seed 0): at a jitter of 0.5 m and 1 m, 63.7 % and 78 % of the
+        associations right without it (E_b estimated 0.84 and 0.89 for a true 1.0), 100 %
+        and the map right with ``stop_sigma`` set to the jitter (E_b 1.008, 1.005). At 2 m
+        the scan test fails true revisits too (138 of 145 misses; not coped with).
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).

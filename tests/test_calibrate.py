@@ -310,3 +310,85 @@ def test_k_from_50_edges_on_simulator(default_hse) -> None:
         res = pc_method(trips, params.wheelbase)
         assert res.k_r == pytest.approx(params.k_r, rel=0.25)
         assert res.k_l == pytest.approx(params.k_l, rel=0.25)
+
+
+# --- Stops off the meet point -------------------------------------------------------------
+
+
+def _jittered_round_trips(u: float, jitter: float, systematic=(1.0, 1.0), n: int = 40):
+    """``n`` round trips (an edge out and straight back) of a robot on a 60-node world that
+    stops ``jitter`` metres (1 sigma per axis) off the meet points."""
+    import dataclasses
+
+    from hsslam.pipeline import WorldSpec, world_piece
+    from hsslam.robot import RobotParams, Simulator
+    from hsslam.robot.faults import PerceptionFaults
+
+    grid, piece = world_piece(WorldSpec(size_m=1500, nodes=60, seed=1, blocks="varied"))
+    params = RobotParams.from_uncertainty(u, piece.gvg)
+    params = dataclasses.replace(
+        params,
+        faults=PerceptionFaults(stop_jitter=jitter),
+        systematic=dataclasses.replace(params.systematic, E_d=systematic[0], E_b=systematic[1]),
+    )
+    sim = Simulator(grid, piece.gvg, params, seed=2, start_node=piece.start_node)
+    rng = np.random.default_rng(0)
+    obs, trips = sim.observe(), []
+    while len(trips) < n:
+        out = sim.traverse(int(rng.integers(len(obs.edge_angles))))
+        back = sim.traverse(out.arrival.arrival_index)
+        obs = back.arrival
+        trips.append(RoundTrip(out.encoders, back.encoders))
+    return trips, params.wheelbase
+
+
+def _fit_dropping(trips, wheelbase, **kwargs):
+    """``pc_method`` dropping each round trip it names, as the SLAM's schedule does."""
+    from hsslam.errors import RoundTripError
+
+    trips = list(trips)
+    while True:
+        try:
+            return pc_method(trips, wheelbase, min_round_trips=1, **kwargs), len(trips)
+        except RoundTripError as exc:
+            del trips[exc.index]
+
+
+def test_a_jittered_round_trip_trimmed_at_its_ends_closes_exactly_without_noise():
+    """Noise-free odometry, stops 1 m (1 sigma per axis) off the meet points: with the ends
+    trimmed the far-end manoeuvre turns exactly +-pi and every piece 0; the plain split's
+    reversal (the turn in place the backward run starts with) is off by the detour."""
+    from hsslam.errors import RoundTripError
+
+    trips, b = _jittered_round_trips(0.0, 1.0, n=30)
+    margin = 3.0 * np.sqrt(2.0)
+    exact, plain_off = 0, 0
+    for trip in trips:
+        try:
+            h = heading_pieces(trip, 0, b, 8, end_margin=margin)
+        except RoundTripError:
+            continue
+        angle = (h.sum_r - h.sum_l) / b
+        np.testing.assert_allclose(angle, h.target, atol=1e-9)
+        assert abs(h.target[0]) == pytest.approx(np.pi)
+        exact += 1
+        try:
+            p = heading_pieces(trip, 0, b, 8)
+            plain_off += abs(((p.sum_r - p.sum_l) / b)[0] - p.target[0]) > 0.05
+        except RoundTripError:
+            plain_off += 1
+    assert exact >= 25
+    assert plain_off >= 20
+
+
+def test_the_pc_method_with_trimmed_ends_recovers_the_systematic_error_under_stop_jitter():
+    """u = 0.2, a true E_d 1.02 and E_b 1.05, stops 0.5 m off the meet points, 40 round
+    trips: trimmed (``end_margin`` of ``association.stop_sigma``'s 3 sigma) every trip is
+    used and E_b comes within 0.03 (measured 1.069); the plain split keeps 3 and gives 1.010."""
+    trips, b = _jittered_round_trips(0.2, 0.5, systematic=(1.02, 1.05))
+    trimmed, kept = _fit_dropping(trips, b, end_margin=3.0 * np.sqrt(2.0) * 0.5)
+    assert kept == 40
+    assert trimmed.E_d == pytest.approx(1.02, abs=0.002)
+    assert trimmed.E_b == pytest.approx(1.05, abs=0.03)
+    plain, kept_plain = _fit_dropping(trips, b)
+    assert kept_plain < 10 and abs(plain.E_b - 1.05) > 0.03

@@ -217,6 +217,7 @@ def pc_method(
     rows_mode: str = "pieces",
     min_round_trips: int = 3,
     outlier_p: float = 1e-9,
+    end_margin: float = 0.0,
 ) -> PCResult:
     """Estimate E_d, E_b and the random-error coefficients from edges driven out and back.
 
@@ -244,6 +245,10 @@ def pc_method(
     outlier_p
         A round trip whose heading-closure chi-square (with a robust noise level) has a p-value
         below this raises: its forward and backward runs are not of the same edge.
+    end_margin
+        Metres; > 0 for a robot that stops off the meet points: the manoeuvre within this of
+        the far end is the reversal, the stretch next to the start is left out
+        (:mod:`hsslam.calibrate.roundtrip`).
 
     Returns
     -------
@@ -274,7 +279,7 @@ def pc_method(
         raise CalibrationError(
             f"pc_method: 'rows_mode' must be 'pieces' or 'loop', got {rows_mode!r}"
         )
-    per_trip = [heading_pieces(t, i, b, pieces) for i, t in enumerate(trips)]
+    per_trip = [heading_pieces(t, i, b, pieces, end_margin=end_margin) for i, t in enumerate(trips)]
     if rows_mode == "loop":
         per_trip = [p.collapsed() for p in per_trip]
     rows = _Rows.stack(per_trip)
@@ -284,7 +289,7 @@ def pc_method(
     drives = []
     if shape_weight > 0:
         for i, t in enumerate(trips):
-            fwd, _, bwd = split_round_trip(t, i, b)
+            fwd, _, bwd = split_round_trip(t, i, b, end_margin=end_margin)
             drives.append((fwd, bwd))
 
     def residuals(params: np.ndarray) -> np.ndarray:

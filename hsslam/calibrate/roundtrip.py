@@ -19,6 +19,17 @@ row per simulation step, the same layout as :attr:`hsslam.robot.records.Traversa
 This is exactly what two consecutive :class:`~hsslam.robot.records.Traversal` records give
 (A to B, then B to A): each starts with its turn in place onto the chosen edge.
 
+Stops off the meet point (``end_margin``). A robot that stops metres from B (stop jitter)
+ends the forward run with a bend to its stop, and starts the backward run by turning to B,
+driving there and turning onto the way back: its leading turn is not a reversal, and the
+stretches next to A and B hold detours that no mirror undoes (scored as a reversal of pi and
+pieces of 0 they are rejected or bias E_b: 0.78 from 4 of 40 round trips at 2 m of jitter, for
+a true 1.05). With ``end_margin`` M > 0 the whole manoeuvre at B, from ``M`` metres before
+the end of the forward drive to ``M`` metres into the backward drive, is the reversal row
+(physically +-pi still: the robot comes in along the edge and leaves along it reversed; the
+cuts are placed where both drives roll straight), the mirror-matched pieces lie between, and
+the stretch next to A (where the robot left one stop and reached another) is left out.
+
 Mirror matching (why pieces): the backward drive traces the forward curve in reverse, so the
 heading change of any stretch of the forward drive plus that of the same stretch driven back
 is physically zero. Cutting both drives at matching points (by arclength fraction) therefore
@@ -29,6 +40,7 @@ from one piece into the next.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -129,9 +141,11 @@ def _leading_turns(enc: np.ndarray) -> int:
 
 
 def split_round_trip(
-    trip: RoundTrip, index: int, wheelbase_nominal: float
+    trip: RoundTrip, index: int, wheelbase_nominal: float, *, end_margin: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Validate a round trip and split it into (forward drive, reversal, backward drive).
+    With ``end_margin`` the leading turn of the backward run need not be a reversal (see the
+    module docstring).
 
     Raises
     ------
@@ -153,7 +167,7 @@ def split_round_trip(
             f"round trip {index}: field 'backward' has no drive after its turn", index, "data"
         )
     angle = float(np.sum(rev[:, 0] - rev[:, 1])) / wheelbase_nominal
-    if not (0.5 * np.pi < abs(angle) < 1.5 * np.pi):
+    if end_margin <= 0.0 and not (0.5 * np.pi < abs(angle) < 1.5 * np.pi):
         raise RoundTripError(
             f"round trip {index}: field 'backward' must start with a reversal (turn in place "
             f"of about pi), its leading turn is {angle:.3f} rad",
@@ -224,12 +238,80 @@ def _cut_positions(
     return cuts
 
 
+def _end_cut(
+    fwd: np.ndarray, bwd: np.ndarray, wheelbase: float, margin: float
+) -> tuple[int, int] | None:
+    """The cut nearest the far end, between ``margin`` and ``4 margin`` plus 5 % of the
+    edge from it on both drives (the step boundaries at equal distances from the end),
+    where no turn lies within the arclength mismatch plus 1 % of the edge of either; None
+    when there is none."""
+    s_f = np.concatenate([[0.0], np.cumsum(0.5 * (fwd[:, 0] + fwd[:, 1]))])
+    s_b = np.concatenate([[0.0], np.cumsum(0.5 * (bwd[:, 0] + bwd[:, 1]))])
+    if s_f[-1] <= 8.0 * margin or s_b[-1] <= 8.0 * margin:
+        return None
+
+    def turns(enc: np.ndarray, s: np.ndarray) -> np.ndarray:
+        big = np.abs(enc[:, 0] - enc[:, 1]) / wheelbase > CUT_TURN_TOL
+        return s[:-1][_turn_rows(enc) & big]
+
+    t_f, t_b = turns(fwd, s_f), turns(bwd, s_b)
+    base = 0.01 * max(s_f[-1], s_b[-1])
+    to_end = s_f[-1] - s_f
+    reach = 4.0 * margin + 0.05 * s_f[-1]
+    for i in np.flatnonzero((to_end >= margin) & (to_end <= reach))[::-1]:
+        j = int(np.argmin(np.abs(s_b - to_end[i])))
+        slack = base + abs(to_end[i] - s_b[j])
+        if (t_f.size and np.min(np.abs(t_f - s_f[i])) <= slack) or (
+            t_b.size and np.min(np.abs(t_b - s_b[j])) <= slack
+        ):
+            continue
+        return int(i), j
+    return None
+
+
 def heading_pieces(
-    trip: RoundTrip, index: int, wheelbase_nominal: float, pieces: int
+    trip: RoundTrip,
+    index: int,
+    wheelbase_nominal: float,
+    pieces: int,
+    *,
+    end_margin: float = 0.0,
 ) -> HeadingPieces:
-    """Split a validated round trip into its reversal row and mirror-matched drive pieces."""
-    fwd, rev, bwd = split_round_trip(trip, index, wheelbase_nominal)
+    """Split a validated round trip into its reversal row and mirror-matched drive pieces
+    (``end_margin`` > 0: the manoeuvre at B as the reversal, the stretch next to A left out;
+    see the module docstring)."""
+    fwd, rev, bwd = split_round_trip(trip, index, wheelbase_nominal, end_margin=end_margin)
     cuts = _cut_positions(fwd, bwd, wheelbase_nominal, pieces)
+    if end_margin > 0.0:
+        end = _end_cut(fwd, bwd, wheelbase_nominal, end_margin)
+        inner = [c for c in cuts if end is not None and c[0] < end[0] and c[1] > end[1]]
+        if end is None or not inner:
+            raise RoundTripError(
+                f"round trip {index}: fields 'forward' and 'backward' have no straight cut "
+                f"{end_margin:.2f} m from the far end and one inside it",
+                index,
+                "cuts",
+            )
+        (i_end, j_end) = end
+        blocks = [np.concatenate([fwd[i_end:], rev, bwd[:j_end]])]
+        bounds = [*inner, end]
+        blocks += [
+            np.concatenate([fwd[i0:i1], bwd[j1:j0]])
+            for (i0, j0), (i1, j1) in itertools.pairwise(bounds)
+        ]
+        # Only the sign of the reversal is read: its drive stretches move with E_d.
+        rev_angle = float(np.sum(blocks[0][:, 0] - blocks[0][:, 1])) / wheelbase_nominal
+        target = np.zeros(len(blocks))
+        target[0] = np.pi * np.sign(rev_angle)
+        return HeadingPieces(
+            sum_r=np.array([b[:, 0].sum() for b in blocks]),
+            sum_l=np.array([b[:, 1].sum() for b in blocks]),
+            abs_r=np.array([np.abs(b[:, 0]).sum() for b in blocks]),
+            abs_l=np.array([np.abs(b[:, 1]).sum() for b in blocks]),
+            target=target,
+            forward_length=float(np.sum(fwd[:, 0] + fwd[:, 1])) / 2.0,
+            backward_length=float(np.sum(bwd[:, 0] + bwd[:, 1])) / 2.0,
+        )
     bounds_f = [0] + [i for i, _ in cuts] + [len(fwd)]
     bounds_b = [len(bwd)] + [j for _, j in cuts] + [0]
     rows_r, rows_l, abs_r, abs_l = [], [], [], []

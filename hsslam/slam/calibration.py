@@ -52,6 +52,10 @@ class CalibrationSchedule:
         self.min_round_trips = config.calibration.min_round_trips
         self.noise_round_trips = config.calibration.noise_round_trips
         self.wheelbase = float(wheelbase)
+        #: A robot that stops off the meet points (``association.stop_sigma``): the
+        #: round trips' ends are trimmed by three sigma of a stop's radial offset
+        #: (:mod:`hsslam.calibrate.roundtrip`); 0 for one that stops on them.
+        self.end_margin = 3.0 * math.sqrt(2.0) * config.association.stop_sigma
         self.round_trips: list[RoundTrip] = []
         self._steps: list[int] = []
         self.longest = 0.0
@@ -66,7 +70,9 @@ class CalibrationSchedule:
             return False
         trip = RoundTrip(forward=np.asarray(prev.encoders), backward=np.asarray(t.encoders))
         try:
-            split_round_trip(trip, len(self.round_trips), self.wheelbase)
+            split_round_trip(
+                trip, len(self.round_trips), self.wheelbase, end_margin=self.end_margin
+            )
         except RoundTripError as exc:
             self._drop(t.step, exc.reason, str(exc))
             return False
@@ -113,7 +119,9 @@ class CalibrationSchedule:
         outlier; ``None`` when the fit fails as a whole or too few round trips are left."""
         while len(self.round_trips) >= self.min_round_trips:
             try:
-                return pc_method(self.round_trips, wheelbase, min_round_trips=1)
+                return pc_method(
+                    self.round_trips, wheelbase, min_round_trips=1, end_margin=self.end_margin
+                )
             except RoundTripError as exc:
                 self._drop(self._steps[exc.index], exc.reason, str(exc))
                 del self.round_trips[exc.index], self._steps[exc.index]
