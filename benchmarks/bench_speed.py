@@ -39,6 +39,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -101,11 +103,8 @@ def growth_exponent(points: list[tuple[int, float]]) -> float:
     """The slope of log wall against log nodes (least squares); NaN with fewer than two."""
     if len(points) < 2:
         return math.nan
-    xs = [math.log(n) for n, _ in points]
-    ys = [math.log(w) for _, w in points]
-    mx, my = statistics.fmean(xs), statistics.fmean(ys)
-    sxx = sum((x - mx) ** 2 for x in xs)
-    return sum((x - mx) * (y - my) for x, y in zip(xs, ys, strict=True)) / sxx
+    nodes, walls = np.log(np.array(points, dtype=float)).T
+    return float(np.polyfit(nodes, walls, 1)[0])
 
 
 def parse_growth(text: str) -> list[tuple[int, float]]:

@@ -186,6 +186,28 @@ def split_round_trip(
     return fwd, rev, bdrive
 
 
+def _arclength(enc: np.ndarray) -> np.ndarray:
+    """Arclength (nominal metres) at each step boundary of a drive, from 0."""
+    return np.concatenate([[0.0], np.cumsum(0.5 * (enc[:, 0] + enc[:, 1]))])
+
+
+def _turn_positions(enc: np.ndarray, s: np.ndarray, wheelbase: float) -> np.ndarray:
+    """Arclengths of the turns in place above :data:`CUT_TURN_TOL` (``s`` from
+    :func:`_arclength`)."""
+    big = np.abs(enc[:, 0] - enc[:, 1]) / wheelbase > CUT_TURN_TOL
+    return s[:-1][_turn_rows(enc) & big]
+
+
+def _clearance(pos: np.ndarray, turns: np.ndarray) -> np.ndarray:
+    """Distance from each arclength in ``pos`` to the nearest of the sorted ``turns``."""
+    if turns.size == 0:
+        return np.full(pos.shape, np.inf)
+    k = np.clip(np.searchsorted(turns, pos), 1, turns.size) - 1
+    left = np.abs(pos - turns[k])
+    right = np.abs(turns[np.minimum(k + 1, turns.size - 1)] - pos)
+    return np.minimum(left, right)
+
+
 def _cut_positions(
     fwd: np.ndarray, bwd: np.ndarray, wheelbase: float, pieces: int
 ) -> list[tuple[int, int]]:
@@ -194,26 +216,10 @@ def _cut_positions(
     A boundary qualifies when no turn (above :data:`CUT_TURN_TOL`) lies within the arclength
     mismatch plus a slack of 1 % of the edge, in either drive; otherwise that cut is skipped.
     """
-    ds_f = 0.5 * (fwd[:, 0] + fwd[:, 1])
-    ds_b = 0.5 * (bwd[:, 0] + bwd[:, 1])
-    s_f = np.concatenate([[0.0], np.cumsum(ds_f)])
-    s_b = np.concatenate([[0.0], np.cumsum(ds_b)])
+    s_f, s_b = _arclength(fwd), _arclength(bwd)
     len_f, len_b = s_f[-1], s_b[-1]
-
-    def turn_positions(enc: np.ndarray, s: np.ndarray) -> np.ndarray:
-        big = np.abs(enc[:, 0] - enc[:, 1]) / wheelbase > CUT_TURN_TOL
-        return s[:-1][_turn_rows(enc) & big]
-
-    turns_f = turn_positions(fwd, s_f)
-    turns_b = turn_positions(bwd, s_b)
-
-    def clearance(pos: np.ndarray, turns: np.ndarray) -> np.ndarray:
-        if turns.size == 0:
-            return np.full(pos.shape, np.inf)
-        k = np.clip(np.searchsorted(turns, pos), 1, turns.size) - 1
-        left = np.abs(pos - turns[k])
-        right = np.abs(turns[np.minimum(k + 1, turns.size - 1)] - pos)
-        return np.minimum(left, right)
+    turns_f = _turn_positions(fwd, s_f, wheelbase)
+    turns_b = _turn_positions(bwd, s_b, wheelbase)
 
     slack = 0.01 * max(len_f, len_b)
     cuts: list[tuple[int, int]] = []
@@ -228,7 +234,7 @@ def _cut_positions(
         j = np.clip(np.searchsorted(s_b, mirror), 1, len(bwd) - 1)
         j = np.where(np.abs(s_b[j - 1] - mirror) < np.abs(s_b[j] - mirror), j - 1, j)
         mismatch = np.abs(s_b[j] - mirror) + slack
-        ok = (clearance(s_f[cand], turns_f) > mismatch) & (clearance(s_b[j], turns_b) > mismatch)
+        ok = (_clearance(s_f[cand], turns_f) > mismatch) & (_clearance(s_b[j], turns_b) > mismatch)
         ok &= (j < last_j) & (j > 0)
         if not ok.any():
             continue
@@ -245,27 +251,21 @@ def _end_cut(
     edge from it on both drives (the step boundaries at equal distances from the end),
     where no turn lies within the arclength mismatch plus 1 % of the edge of either; None
     when there is none."""
-    s_f = np.concatenate([[0.0], np.cumsum(0.5 * (fwd[:, 0] + fwd[:, 1]))])
-    s_b = np.concatenate([[0.0], np.cumsum(0.5 * (bwd[:, 0] + bwd[:, 1]))])
+    s_f, s_b = _arclength(fwd), _arclength(bwd)
     if s_f[-1] <= 8.0 * margin or s_b[-1] <= 8.0 * margin:
         return None
-
-    def turns(enc: np.ndarray, s: np.ndarray) -> np.ndarray:
-        big = np.abs(enc[:, 0] - enc[:, 1]) / wheelbase > CUT_TURN_TOL
-        return s[:-1][_turn_rows(enc) & big]
-
-    t_f, t_b = turns(fwd, s_f), turns(bwd, s_b)
+    t_f, t_b = _turn_positions(fwd, s_f, wheelbase), _turn_positions(bwd, s_b, wheelbase)
     base = 0.01 * max(s_f[-1], s_b[-1])
     to_end = s_f[-1] - s_f
     reach = 4.0 * margin + 0.05 * s_f[-1]
     for i in np.flatnonzero((to_end >= margin) & (to_end <= reach))[::-1]:
         j = int(np.argmin(np.abs(s_b - to_end[i])))
         slack = base + abs(to_end[i] - s_b[j])
-        if (t_f.size and np.min(np.abs(t_f - s_f[i])) <= slack) or (
-            t_b.size and np.min(np.abs(t_b - s_b[j])) <= slack
+        if (
+            _clearance(s_f[i : i + 1], t_f)[0] > slack
+            and _clearance(s_b[j : j + 1], t_b)[0] > slack
         ):
-            continue
-        return int(i), j
+            return int(i), j
     return None
 
 
@@ -292,51 +292,31 @@ def heading_pieces(
                 index,
                 "cuts",
             )
-        (i_end, j_end) = end
+        i_end, j_end = end
+        # The manoeuvre at B, then each inner stretch with the rows that drive it back.
         blocks = [np.concatenate([fwd[i_end:], rev, bwd[:j_end]])]
-        bounds = [*inner, end]
         blocks += [
             np.concatenate([fwd[i0:i1], bwd[j1:j0]])
-            for (i0, j0), (i1, j1) in itertools.pairwise(bounds)
+            for (i0, j0), (i1, j1) in itertools.pairwise([*inner, end])
         ]
-        # Only the sign of the reversal is read: its drive stretches move with E_d.
-        rev_angle = float(np.sum(blocks[0][:, 0] - blocks[0][:, 1])) / wheelbase_nominal
-        target = np.zeros(len(blocks))
-        target[0] = np.pi * np.sign(rev_angle)
-        return HeadingPieces(
-            sum_r=np.array([b[:, 0].sum() for b in blocks]),
-            sum_l=np.array([b[:, 1].sum() for b in blocks]),
-            abs_r=np.array([np.abs(b[:, 0]).sum() for b in blocks]),
-            abs_l=np.array([np.abs(b[:, 1]).sum() for b in blocks]),
-            target=target,
-            forward_length=float(np.sum(fwd[:, 0] + fwd[:, 1])) / 2.0,
-            backward_length=float(np.sum(bwd[:, 0] + bwd[:, 1])) / 2.0,
-        )
-    bounds_f = [0] + [i for i, _ in cuts] + [len(fwd)]
-    bounds_b = [len(bwd)] + [j for _, j in cuts] + [0]
-    rows_r, rows_l, abs_r, abs_l = [], [], [], []
-    rev_angle = float(np.sum(rev[:, 0] - rev[:, 1])) / wheelbase_nominal
-    for block in [rev]:
-        rows_r.append(block[:, 0].sum())
-        rows_l.append(block[:, 1].sum())
-        abs_r.append(np.abs(block[:, 0]).sum())
-        abs_l.append(np.abs(block[:, 1]).sum())
-    for p in range(len(bounds_f) - 1):
-        # Forward stretch p and the backward rows that drive the same stretch back.
-        block = np.concatenate(
-            [fwd[bounds_f[p] : bounds_f[p + 1]], bwd[bounds_b[p + 1] : bounds_b[p]]]
-        )
-        rows_r.append(block[:, 0].sum())
-        rows_l.append(block[:, 1].sum())
-        abs_r.append(np.abs(block[:, 0]).sum())
-        abs_l.append(np.abs(block[:, 1]).sum())
-    target = np.zeros(len(rows_r))
+    else:
+        bounds_f = [0] + [i for i, _ in cuts] + [len(fwd)]
+        bounds_b = [len(bwd)] + [j for _, j in cuts] + [0]
+        # The reversal, then forward stretch p with the backward rows that drive it back.
+        blocks = [rev] + [
+            np.concatenate([fwd[bounds_f[p] : bounds_f[p + 1]], bwd[bounds_b[p + 1] : bounds_b[p]]])
+            for p in range(len(bounds_f) - 1)
+        ]
+    # Trimmed, the reversal row holds drive stretches whose nominal heading change moves with
+    # E_d: only its sign is read, as for the turn in place.
+    rev_angle = float(np.sum(blocks[0][:, 0] - blocks[0][:, 1])) / wheelbase_nominal
+    target = np.zeros(len(blocks))
     target[0] = np.pi * np.sign(rev_angle)
     return HeadingPieces(
-        sum_r=np.array(rows_r),
-        sum_l=np.array(rows_l),
-        abs_r=np.array(abs_r),
-        abs_l=np.array(abs_l),
+        sum_r=np.array([b[:, 0].sum() for b in blocks]),
+        sum_l=np.array([b[:, 1].sum() for b in blocks]),
+        abs_r=np.array([np.abs(b[:, 0]).sum() for b in blocks]),
+        abs_l=np.array([np.abs(b[:, 1]).sum() for b in blocks]),
         target=target,
         forward_length=float(np.sum(fwd[:, 0] + fwd[:, 1])) / 2.0,
         backward_length=float(np.sum(bwd[:, 0] + bwd[:, 1])) / 2.0,
