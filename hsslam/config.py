@@ -131,6 +131,13 @@ class AssociationConfig(_Section):
         associations right without it (E_b estimated 0.84 and 0.89 for a true 1.0), 100 %
         and the map right with ``stop_sigma`` set to the jitter (E_b 1.008, 1.005). At 2 m
         the scan test fails true revisits too (138 of 145 misses; not coped with).
+    scan_clutter
+        The share of scan beams that moving obstacles may block (0: none, the paper's
+        assumption), stated by the robot's owner as ``stop_sigma``: the scan test expects
+        ``1 - (1 - scan_clutter)^2`` of its residuals to be outliers (a cluttered beam in
+        either scan; :func:`hsslam.associate.scan.clutter_outliers`), leaves them out with its
+        usual 5 % and takes the null from the clean ones. The simulator's ``--clutter`` is the
+        truth.
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
@@ -249,6 +256,8 @@ class AssociationConfig(_Section):
     scan_cells: float = Field(0.25, ge=0.0, le=10.0)
     # Metres in [0, 100]: a robot that stops farther than that from a junction is not at it.
     stop_sigma: float = Field(0.0, ge=0.0, le=100.0)
+    # A share of beams in [0, 0.25]: beyond, the test would leave out half its residuals.
+    scan_clutter: float = Field(0.0, ge=0.0, le=0.25)
     new_place_test: bool = True
     # [1, 10 000]: a run of the default world makes a few hundred such tests.
     new_place_min_tests: int = Field(10, ge=1, le=10_000)

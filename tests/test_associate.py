@@ -31,6 +31,8 @@ from hsslam.associate import (
     scan_test,
 )
 from hsslam.associate.records import wrap
+from hsslam.associate.scan import clutter_outliers
+from hsslam.robot.faults import apply_clutter
 from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.robot.records import Observation, Scan
 
@@ -455,6 +457,62 @@ def test_scan_same_place_is_robust_to_a_few_outliers():
         scan = Scan(ranges, scan.angle_min, scan.angle_increment, scan.max_range)
         p.append(scan_test(scan, est, stored, 0.05).p_value)
     assert np.mean(np.array(p) > 0.05) > 0.9
+
+
+def _cluttered(scan: Scan, share: float, rng) -> Scan:
+    ranges, _ = apply_clutter(np.asarray(scan.ranges), scan.max_range, share, rng)
+    return Scan(ranges, scan.angle_min, scan.angle_increment, scan.max_range)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.0, 0.25), st.integers(0, 2**32 - 1))
+def test_clutter_outliers_are_the_share_of_pairs_with_a_cluttered_beam(c, seed):
+    # Each of two scans independently: a residual is clean when neither beam is cluttered.
+    rng = np.random.default_rng(seed)
+    n = 20_000
+    spoilt = (rng.random(n) < c) | (rng.random(n) < c)
+    p = clutter_outliers(c)
+    assert abs(spoilt.mean() - p) < 5 * math.sqrt(max(p * (1 - p), 1e-12) / n) + 1e-12
+
+
+def test_clutter_outliers_refuses_a_share_out_of_range():
+    assert clutter_outliers(0.0) == 0.0
+    for bad in (math.nan, -0.1, 1.0):
+        with pytest.raises(AssociationError, match="clutter"):
+            clutter_outliers(bad)
+    with pytest.raises(AssociationError, match="outliers"):
+        scan_test(*_t_pair(), 0.05, outliers=0.46)
+
+
+def _t_pair():
+    rng = np.random.default_rng(3)
+    scan, est = arrival_scan(WORLDS["T"], rng)
+    return scan, est, stored_scan(WORLDS["T"], rng)
+
+
+def test_scans_with_ten_percent_clutter_pass_with_the_clutter_trim_and_others_still_fail():
+    # Both scans lose 10 % of their beams to obstacles (the simulator's own clutter model).
+    rng = np.random.default_rng(11)
+    OUT = clutter_outliers(0.1)
+    plain, trimmed, other = [], [], []
+    for _ in range(30):
+        stored = _cluttered(stored_scan(WORLDS["T"], rng), 0.1, rng)
+        scan, est = arrival_scan(WORLDS["T"], rng)
+        scan = _cluttered(scan, 0.1, rng)
+        plain.append(scan_test(scan, est, stored, 0.05).p_value)
+        trimmed.append(scan_test(scan, est, stored, 0.05, outliers=OUT).p_value)
+        for name in ("plus", "T_merged", "T_closed"):
+            wrong, est = arrival_scan(WORLDS[name], rng)
+            wrong = _cluttered(wrong, 0.1, rng)
+            other.append(scan_test(wrong, est, stored, 0.05, outliers=OUT).p_value)
+    plain, trimmed = np.array(plain), np.array(trimmed)
+    other = np.array(other).reshape(-1, 3)
+    assert np.mean(plain > 1e-3) < 0.5  # the fault as the SLAM met it
+    assert np.mean(trimmed > 1e-3) > 0.9
+    # A missing or set-back arm is still another place; a street closed 12 m out (some 5 %
+    # of the beams) is lost in the quarter of residuals left out: the price of the trim.
+    assert np.all(other[:, :2] < 1e-3)
+    assert np.mean(other[:, 2] > 1e-3) > 0.5
 
 
 @pytest.mark.parametrize("other", ["T_closed", "T_merged", "plus"])

@@ -149,6 +149,7 @@ def mlda(
     gamma_s: float,
     sigma_offset: float = SCAN_SIGMA_OFFSET,
     sigma_heading: float = 0.05,
+    scan_outliers: float = 0.0,
     use_scan: bool = True,
     log_new_place: float | None = None,
     far_scan_tests: int = 0,
@@ -178,6 +179,9 @@ def mlda(
         Odometry and scan p-value thresholds (a hypothesis passes when p > gamma).
     sigma_offset, sigma_heading
         Scan-test priors on the sensor offset (metres) and heading error (radians).
+    scan_outliers
+        Expected share of the scan test's residuals spoilt by clutter (see
+        :func:`~hsslam.associate.scan.scan_test`).
     use_scan
         Run the scan layer (off: every odometry survivor passes it, ``p_scan`` NaN).
     log_new_place
@@ -215,6 +219,7 @@ def mlda(
             sigma_range,
             sigma_offset=sigma_offset,
             sigma_heading=sigma_heading,
+            outliers=scan_outliers,
         )
         if scan_cache is not None:
             scan_cache.put(obs.scan, key, p)

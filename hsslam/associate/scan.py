@@ -37,6 +37,8 @@ asymptotic variance of a trimmed sum is that of the winsorised variable); the p-
 the chi-square matched to those two moments. So the returned probability is *the probability,
 if this is the same place, of a trimmed misfit at least this large*. Trimming makes it robust
 to up to ``trim * n`` outlier beams of any size (people, beams at depth discontinuities).
+Where a known share of the residuals are outliers (``outliers``: clutter), that share is
+trimmed too and the null is the clean residuals' (``n (1 - outliers)`` of them) trimmed sum.
 """
 
 from __future__ import annotations
@@ -67,6 +69,25 @@ REACH_MARGIN = 0.2
 SURFACE_RADIUS = 0.5
 #: Floor of a residual's standard deviation, in units of sigma_range (local line-fit error).
 FLOOR = 0.2
+#: Share of the worst residuals the scan test leaves out (people, beams at depth
+#: discontinuities).
+SCAN_TRIM = 0.05
+
+
+def clutter_outliers(clutter: float) -> float:
+    """The share of the scan test's residuals spoilt when each scan loses a share
+    ``clutter`` of its beams to moving obstacles, independently: ``1 - (1 - clutter)^2`` (a
+    beam that hits an obstacle returns short of the wall the other scan saw).
+
+    Why. With 10 % clutter about 19 % of the residuals are such, and a test that trims 5 %
+    fails true revisits (the varied world at u = 0.2, seed 0: 307 of 377 revisits missed,
+    18.6 % of associations right; trimming only the arrival's share, 15 %, still missed 128).
+    Trimming the outliers as well without changing the null fails a third of true cluttered T
+    scans at ``gamma_s`` (the kept residuals are then the best 94 % of the clean ones, not
+    the best 76 % that the null assumes: see :func:`scan_test`'s ``outliers``)."""
+    if not (math.isfinite(clutter) and 0.0 <= clutter < 1.0):
+        raise AssociationError(f"clutter: must be in [0, 1), got {clutter!r}")
+    return 1.0 - (1.0 - clutter) ** 2
 
 
 @dataclass(frozen=True)
@@ -277,7 +298,8 @@ def scan_test(
     *,
     sigma_offset: float = SCAN_SIGMA_OFFSET,
     sigma_heading: float = 0.05,
-    trim: float = 0.05,
+    trim: float = SCAN_TRIM,
+    outliers: float = 0.0,
     iterations: int = 6,
 ) -> ScanTest:
     """Compare an arrival scan with a node's stored scan under a hypothesised heading.
@@ -299,6 +321,11 @@ def scan_test(
         Prior standard deviation of the heading error of ``heading`` (radians).
     trim
         Fraction of residuals (those that fit worst) left out, in ``[0, 0.5)``.
+    outliers
+        Expected share of residuals that are not the sensor's noise at all (beams that hit
+        moving obstacles in either scan, :func:`clutter_outliers`): that share is left out as
+        well, and the kept residuals are the smallest of the ``n (1 - outliers)`` clean ones,
+        whose trimmed moments give the p-value.
     iterations
         Gauss-Newton rounds (each re-associates and re-trims).
 
@@ -316,6 +343,11 @@ def scan_test(
             raise AssociationError(f"{name}: must be finite and > 0, got {value!r}")
     if not 0.0 <= trim < 0.5:
         raise AssociationError(f"trim: must be in [0, 0.5), got {trim!r}")
+    if not (0.0 <= outliers and trim + outliers < 0.5):
+        raise AssociationError(
+            f"outliers: must be >= 0 with trim + outliers < 0.5, got {outliers!r} (trim {trim!r})"
+        )
+    drop = trim + outliers
     stored = _stored(sig_scan)
     sr, sa, s_hit, s_full, q = stored.ranges, stored.angles, stored.hit, stored.full, stored.q
     orr, oa = _clipped(obs_scan, "obs_scan"), _beam_angles(obs_scan)
@@ -370,17 +402,19 @@ def scan_test(
 
     for _ in range(max(1, iterations)):
         z, jac = residuals(d)
-        keep = np.argsort(z * z, kind="stable")[: z.size - math.floor(trim * z.size)]
+        keep = np.argsort(z * z, kind="stable")[: z.size - math.floor(drop * z.size)]
         jk = jac[keep]
         # Gauss-Newton on the trimmed residuals plus the prior, from the current offset.
         step = np.linalg.solve(jk.T @ jk + prior_info, -(jk.T @ z[keep]) - prior_info @ d)
         d = d + step
     z, _ = residuals(d)
     n = z.size
-    kept = n - math.floor(trim * n)
+    kept = n - math.floor(drop * n)
     stat = float(np.sum(np.sort(z * z)[:kept]) + d @ prior_info @ d)
-    mean1, var1 = _trimmed_moments(trim)
-    mean, var = n * mean1, n * var1
+    # The kept residuals are the smallest of the clean ones (n (1 - outliers) of them).
+    clean = n * (1.0 - outliers)
+    mean1, var1 = _trimmed_moments(max(0.0, 1.0 - kept / clean) if outliers else trim)
+    mean, var = clean * mean1, clean * var1
     scale, dof = var / (2.0 * mean), 2.0 * mean * mean / var
     p = chi2_sf(stat / scale, dof)
     return ScanTest(p, stat, n, kept, (float(d[0]), float(d[1]), float(d[2])))

@@ -39,7 +39,7 @@ from hsslam.associate import Alignment, Candidate, Decision, NodeSignature, mlda
 from hsslam.associate.mlda import ScanCache
 from hsslam.associate.novelty import EdgePrior, NewPlaceModel, log_vacancy, place_density
 from hsslam.associate.odometry import GraphOdometryTest
-from hsslam.associate.scan import SCAN_SIGMA_OFFSET, scan_probability
+from hsslam.associate.scan import SCAN_SIGMA_OFFSET, clutter_outliers, scan_probability
 from hsslam.config import SLAMConfig
 from hsslam.robot.records import Observation, Traversal
 from hsslam.slam.frontend import ArrivalFrontend
@@ -74,6 +74,9 @@ class Association:
         #: The scan test's offset prior: a cell-sized stop error, and two stops' error
         #: (``association.stop_sigma``) apart.
         self.sigma_offset = math.hypot(SCAN_SIGMA_OFFSET, math.sqrt(2.0) * self.cfg.stop_sigma)
+        #: The scan test's outlier share for the robot's stated clutter
+        #: (``association.scan_clutter``).
+        self.scan_outliers = clutter_outliers(self.cfg.scan_clutter)
         self.angle_tol = config.resolved_angle_tolerance(frontend.angle_sigma)
         self.new_place = new_place
         self._scans = ScanCache()
@@ -111,6 +114,7 @@ class Association:
             angle_tol=self.angle_tol,
             sigma_range=self.range_sigma,
             sigma_offset=self.sigma_offset,
+            scan_outliers=self.scan_outliers,
             gamma_o=cfg.gamma_o,
             gamma_s=cfg.gamma_s,
             use_scan=cfg.scan_test,
@@ -260,7 +264,12 @@ class Association:
         p = self._scans.get(obs.scan, key)
         if p is None:
             p = scan_probability(
-                obs.scan, heading, signature.scan, self.range_sigma, sigma_offset=self.sigma_offset
+                obs.scan,
+                heading,
+                signature.scan,
+                self.range_sigma,
+                sigma_offset=self.sigma_offset,
+                outliers=self.scan_outliers,
             )
             self._scans.put(obs.scan, key, p)
         score = -math.log(f)
