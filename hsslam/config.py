@@ -138,6 +138,15 @@ class AssociationConfig(_Section):
         either scan; :func:`hsslam.associate.scan.clutter_outliers`), leaves them out with its
         usual 5 % and takes the null from the clean ones. The simulator's ``--clutter`` is the
         truth.
+    missed_nodes
+        The probability that the robot drives through a meet point without detecting it (0:
+        never, the paper's assumption), as its owner states it. A known move whose arrival
+        does not fit (another degree, or an odometry innovation outside the gate) then forks
+        the two ways a missed node explains it, each scored ``log(missed_nodes)``: the robot
+        drove through the node undetected and stands at the one beyond, or the edge holds a
+        node an earlier drive missed and the robot stands at it (a new node splitting the
+        edge); :meth:`hsslam.slam.stepper.HypothesisStepper._missed`. The simulator's
+        ``--missed-nodes`` is the truth.
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
@@ -256,6 +265,8 @@ class AssociationConfig(_Section):
     scan_cells: float = Field(0.25, ge=0.0, le=10.0)
     # Metres in [0, 100]: a robot that stops farther than that from a junction is not at it.
     stop_sigma: float = Field(0.0, ge=0.0, le=100.0)
+    # A probability in [0, 0.5]: a robot that misses half its junctions is not following a GVG.
+    missed_nodes: float = Field(0.0, ge=0.0, le=0.5)
     # A share of beams in [0, 0.25]: beyond, the test would leave out half its residuals.
     scan_clutter: float = Field(0.0, ge=0.0, le=0.25)
     new_place_test: bool = True

@@ -28,6 +28,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from hsslam.associate import Alignment, Decision
+from hsslam.associate.records import wrap
 from hsslam.associate.odometry import innovation_log_likelihood
 from hsslam.config import SLAMConfig
 from hsslam.records import Arrival
@@ -40,6 +41,14 @@ from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.planarity import genus
 from hsslam.slam.records import SLAMError, Visit
 from hsslam.slam.robust import RobustAssociator
+
+
+#: A known move whose odometry innovation has a p-value below this may have passed through a
+#: node undetected (``association.missed_nodes``): its alternatives are forked and scored.
+#: At u = 0.2 a drive twice a known edge's length is only some 5 sigma along the edge (d2
+#: about 25-30, p about 1e-6-1e-5: inside the gate); a true known move falls below 1e-3
+#: once in a thousand.
+MISS_SUSPICION = 1e-3
 
 
 @dataclass(frozen=True)
@@ -102,7 +111,7 @@ class HypothesisStepper:
         depart_slot = visit.slot_of[t.slot]
         known = h.belief.neighbour(visit.node, depart_slot)
         if known is not None:
-            out = self._known(h, _Move(t, visit, depart_slot, odo, cov), known, several)
+            out = self._known(h, _Move(t, visit, depart_slot, odo, cov, log_edge), known, several)
             if self.robust is not None:
                 self.robust.known(h, t, odo, cov)
             return out
@@ -150,8 +159,14 @@ class HypothesisStepper:
     ) -> list[MapHypothesis]:
         t, visit, odo, cov = m.t, m.visit, m.odo, m.cov
         node, entry = known
+        cfg = self.config.association
+        miss = cfg.missed_nodes if cfg.multi_hypothesis else 0.0
         alignment = self.frontend.known_alignment(t.arrival, h.signatures[node], entry)
         if alignment is None:
+            alternatives = self._missed(h, m, node, entry) if miss > 0.0 else []
+            if alternatives:
+                self.forks += len(alternatives) - 1
+                return alternatives
             why = (
                 f"arrival at known node {node} (degree {h.signatures[node].degree}) shows "
                 f"degree {t.arrival.degree}"
@@ -163,17 +178,159 @@ class HypothesisStepper:
                 return []
             raise SLAMError(f"traversal {t.step}: {why}")
         arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
-        if several:
+        alternatives: list[MapHypothesis] = []
+        if several or miss > 0.0:
             test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
             gate = test.gate(node, alignment)
-            dof = self.config.association.innovation_dof or math.inf
-            h.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
-            h.score += self.association.known_scan(t.arrival, h.signatures[node], alignment.heading)
-            if gate.p_value <= self.config.association.gamma_o:
-                h.flag = "chi2"
+            outside = gate.p_value <= self.config.association.gamma_o
+            if gate.p_value < MISS_SUSPICION and miss > 0.0:
+                # Forks of h before this move: the node missed now, or one missed before.
+                alternatives = self._missed(h, m, node, entry)
+                self.forks += len(alternatives)
+            if several or alternatives:
+                dof = self.config.association.innovation_dof or math.inf
+                h.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
+                h.score += self.association.known_scan(
+                    t.arrival, h.signatures[node], alignment.heading
+                )
+                if outside:
+                    h.flag = "chi2"
         self.backend.add_factor(h, t, visit, arrive, odo, cov, new_node=False)
         h.arrive(Arrival(t.step, False, "known", node), arrive, t.arrival.arrival_index)
-        return [h]
+        return [h, *alternatives]
+
+    # --- missed nodes -------------------------------------------------------------------------
+    def _missed(
+        self, h: MapHypothesis, m: _Move, node: int, entry: int
+    ) -> list[MapHypothesis]:
+        """Where a known move to ``node`` (entered through ``entry``) does not fit the arrival
+        and the robot may drive through a meet point undetected
+        (``association.missed_nodes``), the two ways a missed node explains it, each a fork
+        of ``h`` scored ``log(missed_nodes)`` on top of its own terms:
+
+        - **passed**: the robot drove through ``node`` undetected, on along its straightest
+          way out, and stands at the node beyond (a known move to it, tested like one), or,
+          when that way is unexplored, wherever MLDA puts an arrival through it (a new place
+          or a match: each interpretation a fork);
+        - **found**: the known edge has a node in it that an earlier traversal drove through
+          undetected, and the robot stands at it: the edge is split there, the arrival
+          associated by MLDA as through an unexplored edge (a new node, or a mapped node with
+          two unexplored ways in line), and its straightest way on leads to ``node`` through
+          ``entry``.
+
+        Why. Without it the first missed node ends the run: the next drive along that edge,
+        or through that node, arrives at a node of another degree (varied world, u = 0.2,
+        ``--missed-nodes 0.05``: 10 of 10 runs contradicted within 12-99 traversals)."""
+        out: list[MapHypothesis] = []
+        log_miss = math.log(self.config.association.missed_nodes)
+        for child in [
+            *self._passed_through(h, m, node, entry),
+            *self._found_inside(h, m, node, entry),
+        ]:
+            child.score += log_miss
+            out.append(child)
+        return out
+
+    def _passed_through(
+        self, h: MapHypothesis, m: _Move, node: int, entry: int
+    ) -> list[MapHypothesis]:
+        t, visit = m.t, m.visit
+        way = straightest_way(h.signatures[node].slot_angles, entry)
+        if way is None:
+            return []
+        beyond = h.belief.neighbour(node, way)
+        if beyond is None:  # on into an unexplored way: associate the arrival from there
+            edge = h.belief.neighbour_link(visit.node, m.depart_slot)
+            rest = _length(t) - (edge.length if edge is not None else 0.0)
+            return self._explore_from(h, m, (node, way), max(rest, 0.01 * _length(t)))
+        far, far_entry = beyond
+        alignment = self.frontend.known_alignment(t.arrival, h.signatures[far], far_entry)
+        if alignment is None or far == visit.node:
+            return []
+        test = self.frontend.odometry_test(h.graph, visit, m.odo, m.cov, t.arrival.degree)
+        gate = test.gate(far, alignment)
+        if gate.p_value <= self.config.association.gamma_o:
+            return []
+        child = h.fork()
+        dof = self.config.association.innovation_dof or math.inf
+        child.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
+        child.score += self.association.known_scan(
+            t.arrival, h.signatures[far], alignment.heading
+        )
+        arrive = self.frontend.arrival_visit(far, alignment, t.arrival.degree)
+        self.backend.add_factor(child, t, visit, arrive, m.odo, m.cov, new_node=False)
+        child.arrive(Arrival(t.step, False, "known", far), arrive, t.arrival.arrival_index)
+        return [child]
+
+    def _found_inside(
+        self, h: MapHypothesis, m: _Move, node: int, entry: int
+    ) -> list[MapHypothesis]:
+        visit = m.visit
+        if node == visit.node or m.t.arrival.node_type != "meet":
+            return []
+        split = h.fork()
+        edge = split.belief.unlink(visit.node, m.depart_slot)
+        split.strategy.reset()  # its plans ran along the edge this splits
+        here = min(_length(m.t), 0.99 * edge.length)
+        return self._explore_from(
+            split, m, (visit.node, m.depart_slot), here, tail=(node, entry, edge.length - here)
+        )
+
+    def _explore_from(
+        self,
+        h: MapHypothesis,
+        m: _Move,
+        hang: tuple[int, int],
+        length: float,
+        tail: tuple[int, int, float] | None = None,
+    ) -> list[MapHypothesis]:
+        """The arrival associated as through an unexplored edge (MLDA and the interpretations,
+        as for any exploring arrival), its edge hung from slot ``hang`` (node, slot) with
+        ``length``; with ``tail`` ``(node, entry, length)``, the arrival's node is inside an
+        edge, and its straightest way on (from the arrival's edge) leads to ``node`` through
+        ``entry``. One fork of ``h`` per interpretation that fits."""
+        t, visit = m.t, m.visit
+        obs = t.arrival
+        index = obs.arrival_index
+        decision = self.association.decide(h, t, visit, m.depart_slot, m.odo, m.cov)
+        interpretations, _ = self.association.interpretations(h, decision, m.log_edge)
+        out: list[MapHypothesis] = []
+        for i in interpretations:
+            if i.node is None:
+                on = straightest_way(np.asarray(obs.edge_angles), index) if tail else None
+                if tail and on is None:
+                    continue
+                child = h.fork()
+                node = self.backend.create_node(child, obs)
+                arrive = self.frontend.start_visit(node, obs.degree)
+                self.backend.add_factor(child, t, visit, arrive, m.odo, m.cov, new_node=True)
+                entry, outcome = index, "new"
+            else:
+                node, alignment = i.node, i.alignment
+                entry = alignment.entry_slot(index)
+                sig = h.signatures[node]
+                on = straightest_way(sig.slot_angles, entry) if tail else None
+                if h.belief.is_explored(node, entry) or (
+                    tail and (on is None or h.belief.is_explored(node, on) or node == tail[0])
+                ):
+                    continue
+                child = h.fork()
+                arrive = self.frontend.arrival_visit(node, alignment, obs.degree)
+                if not self.backend.close(child, t, visit, arrive, m.odo, m.cov, undo=False):
+                    self.pruned["chi2"] += 1
+                    continue
+                outcome = "match"
+            child.score += i.log_likelihood
+            child.belief.link(*hang, node, entry, length)
+            if tail is not None:
+                child.belief.link(node, on, tail[0], tail[1], max(tail[2], 0.01 * length))
+            if outcome == "match" and genus(child.belief) > 0:
+                child.flag = "planarity"
+            if outcome == "new":
+                child.open_after_new.append(child.belief.n_open())
+            child.arrive(Arrival(t.step, True, outcome, node, dict(decision.counts)), arrive, index)
+            out.append(child)
+        return out
 
     def _settle(
         self,
@@ -274,9 +431,21 @@ class HypothesisStepper:
         return child
 
 
+def straightest_way(slot_angles: np.ndarray, entry: int) -> int | None:
+    """The slot a robot that entered a node through ``entry`` leaves by when it drives on
+    without turning (the least turn from its heading, ``slot_angles[entry] + pi``), or
+    ``None`` at a dead end."""
+    angles = np.asarray(slot_angles, dtype=float)
+    if len(angles) < 2:
+        return None
+    turn = np.abs(wrap(angles - angles[entry] - math.pi))
+    turn[entry] = np.inf
+    return int(np.argmin(turn))
+
+
 def _length(t: Traversal) -> float:
     """The traversal's odometric length (metres)."""
     return float(np.abs(t.encoders.sum(axis=1)).sum() / 2.0)
 
 
-__all__ = ["HypothesisStepper"]
+__all__ = ["HypothesisStepper", "straightest_way"]

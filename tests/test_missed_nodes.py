@@ -1,0 +1,131 @@
+"""The SLAM's alternatives for a missed node (association.missed_nodes), on the plus world."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hsslam.config import SLAMConfig
+from hsslam.pipeline import slam_for
+from hsslam.robot import RobotParams, Simulator
+from hsslam.robot.faults import PerceptionFaults
+from hsslam.slam.stepper import straightest_way
+from hsslam.world.analytic import plus_world
+
+from .test_robot import plus_gvg
+
+
+@given(
+    st.lists(st.floats(-3.14, 3.14), min_size=2, max_size=7, unique=True).map(sorted),
+    st.data(),
+)
+def test_the_straightest_way_is_the_least_turn_from_the_arrival_heading(angles, data):
+    angles = np.array(angles)
+    entry = data.draw(st.integers(0, len(angles) - 1))
+    way = straightest_way(angles, entry)
+    assert way is not None and way != entry
+    turn = np.abs((angles - angles[entry] - math.pi + math.pi) % (2 * math.pi) - math.pi)
+    others = [k for k in range(len(angles)) if k != entry]
+    assert turn[way] == pytest.approx(min(turn[k] for k in others), abs=1e-9)
+
+
+def test_a_dead_end_has_no_way_on():
+    assert straightest_way(np.array([0.3]), 0) is None
+
+
+PARAMS = dict(angle_sigma=0.0, range_sigma=0.01, k_r=1e-4, k_l=1e-4)
+
+
+def _sims(seed=0):
+    """One simulator that never misses a node and one that misses every one, same world."""
+    exact = RobotParams(**PARAMS)
+    blind = RobotParams(**PARAMS, faults=PerceptionFaults(missed_nodes=1.0))
+    return (
+        lambda start: Simulator(plus_world(), plus_gvg(), exact, seed=seed, start_node=start),
+        lambda start: Simulator(plus_world(), plus_gvg(), blind, seed=seed, start_node=start),
+        exact,
+    )
+
+
+def _continue(sim, previous):
+    """``sim`` standing where ``previous`` stopped, with its heading (the SLAM's visit)."""
+    assert sim.node == previous.node
+    sim._pose = previous.pose  # (a simulator starts with heading 0)
+    return sim
+
+
+def _slam(params, miss):
+    config = SLAMConfig.from_dict({"association": {"missed_nodes": miss}})
+    return slam_for(params, config, 0.2, seed=0)
+
+
+def _drive(slam, sim, slot_towards):
+    """Leave through the observation edge that points at world node ``slot_towards``."""
+    gvg = sim.gvg
+    here = sim.node
+    target = np.array(gvg.node(slot_towards).xy) - np.array(gvg.node(here).xy)
+    obs = sim.observe()
+    heading = sim.pose[2]
+    want = math.atan2(target[1], target[0]) - heading
+    diffs = np.abs((np.asarray(obs.edge_angles) - want + math.pi) % (2 * math.pi) - math.pi)
+    t = sim.traverse(int(np.argmin(diffs)))
+    return t, slam.process(t)
+
+
+@pytest.mark.parametrize("miss", [0.0, 0.05])
+def test_driving_through_a_known_node_undetected_is_the_known_move_beyond(miss):
+    exact, blind, params = _sims()
+    sim = exact(1)  # the east end
+    slam = _slam(params, miss)
+    slam.start(sim.observe())
+    _drive(slam, sim, 0)  # to the centre: a new node
+    _drive(slam, sim, 3)  # to the west end: a new node
+    east, centre, west = 0, 1, 2
+    assert slam.current_node == west
+    # Back east along the known edge, through the centre undetected: the robot stops at the
+    # east end, a dead end where the map expects the centre (degree 4).
+    sim2 = _continue(blind(3), sim)
+    t = sim2.traverse(0)
+    assert t.truth.passed == (0,) and t.truth.to_node == 1
+    if miss == 0.0:
+        with pytest.raises(Exception, match="degree"):
+            slam.process(t)
+        return
+    arrival = slam.process(t)
+    assert (arrival.outcome, arrival.map_node) == ("known", east)
+    assert len(slam.hypotheses.alive) == 1
+    assert slam.hypotheses.best.score == 0.0  # committed
+    assert slam.belief.neighbour(west, 0) == (centre, slam.belief.neighbour(west, 0)[1])
+
+
+def test_a_node_an_earlier_drive_missed_splits_the_edge_it_was_in():
+    exact, blind, params = _sims()
+    slam = _slam(params, 0.05)
+    sim = blind(1)
+    slam.start(sim.observe())
+    t = sim.traverse(0)  # east end to west end through the centre, undetected: one edge
+    assert t.truth.passed == (0,)
+    slam.process(t)
+    east, west = 0, 1
+    assert slam.belief.neighbour(east, 0)[0] == west
+    # Back along that edge, detecting the centre this time.
+    sim2 = _continue(exact(3), sim)
+    arrival = slam.process(sim2.traverse(0))
+    assert arrival.outcome == "new"
+    centre = arrival.map_node
+    b = slam.belief
+    assert b.neighbour(west, 0)[0] == centre
+    # The centre's straightest way on from the west leads east; its other two are open.
+    (on,) = [s for s in range(4) if b.neighbour(centre, s) and b.neighbour(centre, s)[0] == east]
+    assert b.neighbour(east, 0) == (centre, on)
+    assert sorted(b.unexplored_slots(centre)) == sorted(
+        s for s in range(4) if s not in (on, b.neighbour(west, 0)[1])
+    )
+    # The split edge's lengths add up to the long one's (26 m).
+    assert b.neighbour_link(west, 0).length + b.neighbour_link(east, 0).length == pytest.approx(
+        26.0, rel=0.02
+    )
