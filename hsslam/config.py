@@ -192,7 +192,11 @@ class AssociationConfig(_Section):
         unlikely arrival (a true revisit at d2 = 22.8, a closure of a long loop 7 nats below a
         new place); with 16 all 5 map right, at 1.4-2x the CPU of 8 there. (warehouse032,
         seeds 0-2 at u = 0.02-0.2: 7 of 12 with 16, 10 of 12 with 8; those failures are true
-        revisits the true hypothesis misses itself, see ``scan_failure_floor``.)
+        revisits the true hypothesis misses itself, see ``scan_failure_floor``.) Where a
+        repeated region is mapped onto its copy (warehouse032 at u = 0.2), the truth falls up
+        to 33 nats behind for some 100 arrivals before topology settles it: ``hypothesis_ratio``
+        1e16 with 32 here maps seeds 0-2 right (1 of 3 with the defaults, 0 of 3 with 1e16 and
+        16), at some 4-6x the CPU on the identical-block world (one seed: 1376 s).
     revival_pool
         Multi-hypothesis: how many pruned hypotheses (by the ratio, the bound or a flag) are
         kept, latest first, to be revived when every live hypothesis is contradicted by an
