@@ -13,6 +13,12 @@ chi-square rejects it, and the arrival becomes a new node), anything else a new 
 multi rule each interpretation kept is applied to a fork of the hypothesis; a closure the
 chi-square rejects drops its fork, and one that makes the map non-planar flags it.
 
+With ``association.missed_nodes`` (the robot may drive through a meet point undetected) a
+known move that does not fit (another degree, or an innovation p below
+:data:`MISS_SUSPICION`) also forks the ways a missed node explains it
+(:meth:`HypothesisStepper._missed`), and a lone hypothesis is contradicted only when none
+fits.
+
 With ``injection.false_closures`` an arrival chosen by the
 :class:`~hsslam.slam.injection.FalseClosureInjector` is first forced to a wrong match, on a
 fork; only when the back end's chi-square rejects it at once (the fork is dropped) is it
@@ -171,7 +177,7 @@ class HypothesisStepper:
                 f"arrival at known node {node} (degree {h.signatures[node].degree}) shows "
                 f"degree {t.arrival.degree}"
             )
-            if self.config.association.multi_hypothesis:  # (several alive implies it)
+            if cfg.multi_hypothesis:  # (several alive implies it)
                 # The tracker revives a pruned hypothesis, or ends the run with ``why``.
                 self.pruned["topology"] += 1
                 self.last_contradiction = why
