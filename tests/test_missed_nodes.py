@@ -1,4 +1,5 @@
-"""The SLAM's alternatives for a missed node (association.missed_nodes), on the plus world."""
+"""The perception faults the SLAM may be told: missed nodes (association.missed_nodes, on the
+plus world) and clutter (association.scan_clutter)."""
 
 from __future__ import annotations
 
@@ -129,3 +130,15 @@ def test_a_node_an_earlier_drive_missed_splits_the_edge_it_was_in():
     assert b.neighbour_link(west, 0).length + b.neighbour_link(east, 0).length == pytest.approx(
         26.0, rel=0.02
     )
+
+
+def test_the_stated_clutter_reaches_every_scan_test_the_slam_makes():
+    from hsslam.associate.scan import clutter_outliers
+
+    params = RobotParams(**PARAMS)
+    for c in (0.0, 0.1, 0.25):
+        config = SLAMConfig.from_dict({"association": {"scan_clutter": c}})
+        slam = slam_for(params, config, 0.2, seed=0)
+        assert slam.hypotheses.stepper.association.scan_outliers == clutter_outliers(c)
+    with pytest.raises(Exception, match="scan_clutter"):
+        SLAMConfig.from_dict({"association": {"scan_clutter": 0.3}})
