@@ -32,8 +32,8 @@ from hsslam.associate import (
 )
 from hsslam.associate.records import wrap
 from hsslam.associate.scan import clutter_outliers
-from hsslam.robot.faults import apply_clutter
 from hsslam.backend import PoseGraph, PoseGraphConfig
+from hsslam.robot.faults import apply_clutter
 from hsslam.robot.records import Observation, Scan
 
 SIGMA_ANGLE = 0.02

@@ -34,8 +34,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from hsslam.associate import Alignment, Decision
-from hsslam.associate.records import wrap
 from hsslam.associate.odometry import innovation_log_likelihood
+from hsslam.associate.records import wrap
 from hsslam.config import SLAMConfig
 from hsslam.records import Arrival
 from hsslam.robot.records import Traversal
@@ -47,7 +47,6 @@ from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.planarity import genus
 from hsslam.slam.records import SLAMError, Visit
 from hsslam.slam.robust import RobustAssociator
-
 
 #: A known move whose odometry innovation has a p-value below this may have passed through a
 #: node undetected (``association.missed_nodes``): its alternatives are forked and scored.
@@ -206,9 +205,7 @@ class HypothesisStepper:
         return [h, *alternatives]
 
     # --- missed nodes -------------------------------------------------------------------------
-    def _missed(
-        self, h: MapHypothesis, m: _Move, node: int, entry: int
-    ) -> list[MapHypothesis]:
+    def _missed(self, h: MapHypothesis, m: _Move, node: int, entry: int) -> list[MapHypothesis]:
         """Where a known move to ``node`` (entered through ``entry``) does not fit the arrival
         and the robot may drive through a meet point undetected
         (``association.missed_nodes``), the two ways a missed node explains it, each a fork
@@ -260,9 +257,7 @@ class HypothesisStepper:
         child = h.fork()
         dof = self.config.association.innovation_dof or math.inf
         child.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
-        child.score += self.association.known_scan(
-            t.arrival, h.signatures[far], alignment.heading
-        )
+        child.score += self.association.known_scan(t.arrival, h.signatures[far], alignment.heading)
         arrive = self.frontend.arrival_visit(far, alignment, t.arrival.degree)
         self.backend.add_factor(child, t, visit, arrive, m.odo, m.cov, new_node=False)
         child.arrive(Arrival(t.step, False, "known", far), arrive, t.arrival.arrival_index)
