@@ -36,6 +36,7 @@ import numpy as np
 from hsslam.associate import Alignment, Decision
 from hsslam.associate.odometry import innovation_log_likelihood
 from hsslam.associate.records import wrap
+from hsslam.backend import GateResult
 from hsslam.config import SLAMConfig
 from hsslam.records import Arrival
 from hsslam.robot.records import Traversal
@@ -162,7 +163,7 @@ class HypothesisStepper:
         known: tuple[int, int],
         several: bool,
     ) -> list[MapHypothesis]:
-        t, visit, odo, cov = m.t, m.visit, m.odo, m.cov
+        t = m.t
         node, entry = known
         cfg = self.config.association
         miss = cfg.missed_nodes if cfg.multi_hypothesis else 0.0
@@ -182,27 +183,43 @@ class HypothesisStepper:
                 self.last_contradiction = why
                 return []
             raise SLAMError(f"traversal {t.step}: {why}")
-        arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
         alternatives: list[MapHypothesis] = []
         if several or miss > 0.0:
-            test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree)
-            gate = test.gate(node, alignment)
-            outside = gate.p_value <= self.config.association.gamma_o
+            gate = self._known_gate(h, m, node, alignment)
             if gate.p_value < MISS_SUSPICION and miss > 0.0:
                 # Forks of h before this move: the node missed now, or one missed before.
                 alternatives = self._missed(h, m, node, entry)
                 self.forks += len(alternatives)
             if several or alternatives:
-                dof = self.config.association.innovation_dof or math.inf
-                h.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
-                h.score += self.association.known_scan(
-                    t.arrival, h.signatures[node], alignment.heading
-                )
-                if outside:
+                h.score += self._known_score(h, m, node, alignment, gate)
+                if gate.p_value <= cfg.gamma_o:
                     h.flag = "chi2"
-        self.backend.add_factor(h, t, visit, arrive, odo, cov, new_node=False)
-        h.arrive(Arrival(t.step, False, "known", node), arrive, t.arrival.arrival_index)
+        self._move_known(h, m, node, alignment)
         return [h, *alternatives]
+
+    def _known_gate(
+        self, h: MapHypothesis, m: _Move, node: int, alignment: Alignment
+    ) -> GateResult:
+        """The odometry gate of the move as a known move to ``node`` under ``alignment``."""
+        test = self.frontend.odometry_test(h.graph, m.visit, m.odo, m.cov, m.t.arrival.degree)
+        return test.gate(node, alignment)
+
+    def _known_score(
+        self, h: MapHypothesis, m: _Move, node: int, alignment: Alignment, gate: GateResult
+    ) -> float:
+        """A known move's score: its odometry innovation's log density and the scan term."""
+        dof = self.config.association.innovation_dof or math.inf
+        odometry = innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
+        return odometry + self.association.known_scan(
+            m.t.arrival, h.signatures[node], alignment.heading
+        )
+
+    def _move_known(self, h: MapHypothesis, m: _Move, node: int, alignment: Alignment) -> None:
+        """The known move's factor, and the robot at ``node``."""
+        t = m.t
+        arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
+        self.backend.add_factor(h, t, m.visit, arrive, m.odo, m.cov, new_node=False)
+        h.arrive(Arrival(t.step, False, "known", node), arrive, t.arrival.arrival_index)
 
     # --- missed nodes -------------------------------------------------------------------------
     def _missed(self, h: MapHypothesis, m: _Move, node: int, entry: int) -> list[MapHypothesis]:
@@ -250,17 +267,12 @@ class HypothesisStepper:
         alignment = self.frontend.known_alignment(t.arrival, h.signatures[far], far_entry)
         if alignment is None or far == visit.node:
             return []
-        test = self.frontend.odometry_test(h.graph, visit, m.odo, m.cov, t.arrival.degree)
-        gate = test.gate(far, alignment)
+        gate = self._known_gate(h, m, far, alignment)
         if gate.p_value <= self.config.association.gamma_o:
             return []
         child = h.fork()
-        dof = self.config.association.innovation_dof or math.inf
-        child.score += innovation_log_likelihood(gate.d2, gate.innovation_covariance, dof)
-        child.score += self.association.known_scan(t.arrival, h.signatures[far], alignment.heading)
-        arrive = self.frontend.arrival_visit(far, alignment, t.arrival.degree)
-        self.backend.add_factor(child, t, visit, arrive, m.odo, m.cov, new_node=False)
-        child.arrive(Arrival(t.step, False, "known", far), arrive, t.arrival.arrival_index)
+        child.score += self._known_score(h, m, far, alignment, gate)
+        self._move_known(child, m, far, alignment)
         return [child]
 
     def _found_inside(
@@ -297,39 +309,40 @@ class HypothesisStepper:
         interpretations, _ = self.association.interpretations(h, decision, m.log_edge)
         out: list[MapHypothesis] = []
         for i in interpretations:
-            if i.node is None:
-                on = straightest_way(np.asarray(obs.edge_angles), index) if tail else None
-                if tail and on is None:
-                    continue
-                child = h.fork()
-                node = self.backend.create_node(child, obs)
-                arrive = self.frontend.start_visit(node, obs.degree)
-                self.backend.add_factor(child, t, visit, arrive, m.odo, m.cov, new_node=True)
-                entry, outcome = index, "new"
-            else:
-                node, alignment = i.node, i.alignment
-                entry = alignment.entry_slot(index)
-                sig = h.signatures[node]
-                on = straightest_way(sig.slot_angles, entry) if tail else None
-                if h.belief.is_explored(node, entry) or (
-                    tail and (on is None or h.belief.is_explored(node, on) or node == tail[0])
+            node, alignment = i.node, i.alignment
+            entry = index if node is None else alignment.entry_slot(index)
+            if node is not None and h.belief.is_explored(node, entry):
+                continue
+            link = None
+            if tail is not None:
+                angles = obs.edge_angles if node is None else h.signatures[node].slot_angles
+                on = straightest_way(np.asarray(angles), entry)
+                if on is None or (
+                    node is not None and (h.belief.is_explored(node, on) or node == tail[0])
                 ):
                     continue
-                child = h.fork()
-                arrive = self.frontend.arrival_visit(node, alignment, obs.degree)
-                if not self.backend.close(child, t, visit, arrive, m.odo, m.cov, undo=False):
+                link = (on, tail[0], tail[1], max(tail[2], 0.01 * length))
+            child = h.fork()
+            if node is None:
+                self._new_node(child, m, decision, "new", hang, length, link)
+            else:
+                arrival = Arrival(t.step, True, "match", -1, dict(decision.counts))
+                closed = self._close(
+                    child,
+                    m,
+                    (node, alignment),
+                    arrival,
+                    undo=False,
+                    hang=hang,
+                    length=length,
+                    tail=link,
+                )
+                if not closed:
                     self.pruned["chi2"] += 1
                     continue
-                outcome = "match"
+                if genus(child.belief) > 0:
+                    child.flag = "planarity"
             child.score += i.log_likelihood
-            child.belief.link(*hang, node, entry, length)
-            if tail is not None:
-                child.belief.link(node, on, tail[0], tail[1], max(tail[2], 0.01 * length))
-            if outcome == "match" and genus(child.belief) > 0:
-                child.flag = "planarity"
-            if outcome == "new":
-                child.open_after_new.append(child.belief.n_open())
-            child.arrive(Arrival(t.step, True, outcome, node, dict(decision.counts)), arrive, index)
             out.append(child)
         return out
 
@@ -343,7 +356,7 @@ class HypothesisStepper:
     ) -> bool:
         """Apply one outcome to ``h`` (a rejected closure becomes a new node); ``True`` when
         the arrival was matched."""
-        t, visit, depart_slot = m.t, m.visit, m.depart_slot
+        t = m.t
         index = t.arrival.arrival_index
         if match is not None and h.belief.is_explored(match[0], match[1].entry_slot(index)):
             # Only the naive variant (candidates="all") can propose this: a node entered
@@ -354,13 +367,31 @@ class HypothesisStepper:
             return True
         if match is not None:
             outcome = "new"
+        self._new_node(h, m, decision, outcome)
+        return False
+
+    def _new_node(
+        self,
+        h: MapHypothesis,
+        m: _Move,
+        decision: Decision,
+        outcome: str,
+        hang: tuple[int, int] | None = None,
+        length: float | None = None,
+        tail: tuple[int, int, int, float] | None = None,
+    ) -> int:
+        """A new node for the arrival in ``h``: its pose, the link from slot ``hang`` (node,
+        slot; default the departure slot) with ``length`` (default the traversal's), and
+        with ``tail`` ``(slot, node, slot, length)`` a link from its own slot on."""
+        t = m.t
+        index = t.arrival.arrival_index
         node = self.backend.create_node(h, t.arrival)
         arrive = self.frontend.start_visit(node, t.arrival.degree)
-        self.backend.add_factor(h, t, visit, arrive, m.odo, m.cov, new_node=True)
-        h.belief.link(visit.node, depart_slot, node, index, _length(t))
+        self.backend.add_factor(h, t, m.visit, arrive, m.odo, m.cov, new_node=True)
+        _link(h, m, node, index, hang, length, tail)
         h.open_after_new.append(h.belief.n_open())
         h.arrive(Arrival(t.step, True, outcome, node, dict(decision.counts)), arrive, index)
-        return False
+        return node
 
     def _close(
         self,
@@ -370,16 +401,20 @@ class HypothesisStepper:
         arrival: Arrival,
         *,
         undo: bool = True,
+        hang: tuple[int, int] | None = None,
+        length: float | None = None,
+        tail: tuple[int, int, int, float] | None = None,
     ) -> bool:
-        """A loop closure in ``h``: factor, optimisation, chi-square, link and ``arrival``
-        (put at the matched node); ``False`` when the chi-square rejected it."""
-        t, visit = m.t, m.visit
+        """A loop closure in ``h``: factor, optimisation, chi-square, link (``hang``,
+        ``length`` and ``tail`` as for :meth:`_new_node`) and ``arrival`` (put at the matched
+        node); ``False`` when the chi-square rejected it."""
+        t = m.t
         node, alignment = match
         arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
-        if not self.backend.close(h, t, visit, arrive, m.odo, m.cov, undo=undo):
+        if not self.backend.close(h, t, m.visit, arrive, m.odo, m.cov, undo=undo):
             return False
         index = t.arrival.arrival_index
-        h.belief.link(visit.node, m.depart_slot, node, alignment.entry_slot(index), _length(t))
+        _link(h, m, node, alignment.entry_slot(index), hang, length, tail)
         h.arrive(replace(arrival, map_node=node), arrive, index)
         return True
 
@@ -442,6 +477,25 @@ def straightest_way(slot_angles: np.ndarray, entry: int) -> int | None:
     turn = np.abs(wrap(angles - angles[entry] - math.pi))
     turn[entry] = np.inf
     return int(np.argmin(turn))
+
+
+def _link(
+    h: MapHypothesis,
+    m: _Move,
+    node: int,
+    entry: int,
+    hang: tuple[int, int] | None,
+    length: float | None,
+    tail: tuple[int, int, int, float] | None,
+) -> None:
+    """The arrival's edge into slot ``entry`` of ``node`` from ``hang`` (default: the
+    departure slot; ``length`` default the traversal's), and the ``tail`` link ``(slot of
+    node, far node, its slot, length)``, if any."""
+    a, slot = hang if hang is not None else (m.visit.node, m.depart_slot)
+    h.belief.link(a, slot, node, entry, _length(m.t) if length is None else length)
+    if tail is not None:
+        on, far, far_entry, rest = tail
+        h.belief.link(node, on, far, far_entry, rest)
 
 
 def _length(t: Traversal) -> float:
