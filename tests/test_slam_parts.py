@@ -443,6 +443,7 @@ class _Scripted:
         self.children = children
         self.pruned: Counter[str] = Counter()
         self.forks = 0
+        self.superseded = []
 
     def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
         if not record:
@@ -494,14 +495,15 @@ class _Story:
         self.script = script
         self.pruned: Counter[str] = Counter()
         self.forks = 0
+        self.superseded = []
         self.last_contradiction = "scripted"
         self.move = 0
 
     def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
         out = []
-        for label, delta in self.script[(h.label, t.step)]:
+        for label, delta, *flag in self.script[(h.label, t.step)]:
             c = h.fork()
-            c.label, c.score = label, h.score + delta
+            c.label, c.score, c.flag = label, h.score + delta, (flag or [None])[0]
             out.append(c)
         if not out:
             self.pruned["topology"] += 1
@@ -558,6 +560,65 @@ def test_revived_scores_stay_comparable_across_a_commit():
     a, b = tracker.alive
     assert a.score - b.score == pytest.approx(1.0)
     assert a.score == pytest.approx(-15.0 - (-3.0))  # against C1's committed score
+
+
+def test_when_every_live_hypothesis_is_flagged_the_pool_is_asked_and_a_clean_one_wins():
+    """Move 0 forks B (kept) and A (20 nats behind: pruned). At move 2 B's only child is
+    flagged (a known move's scan failed): A, replayed through moves 1 and 2, is clean and
+    takes over although its score is lower; B2 goes to the pool in its place."""
+    script = {
+        ("root", 0): [("B", 0.0), ("A", -20.0)],
+        ("B", 1): [("B1", 0.0)],
+        ("B1", 2): [("B2", 0.0, "scan")],
+        ("A", 1): [("A1", -1.0)],
+        ("A1", 2): [("A2", -1.0)],
+    }
+    tracker = _story(script, 3)
+    (h,) = tracker.alive
+    assert h.label == "A2" and h.flag is None
+    stats = tracker.stats()
+    assert stats.revivals == 1 and stats.pruned["scan"] == 1 and stats.pruned["ratio"] == 1
+    assert [g.hypothesis.label for g in tracker._pool] == ["B2"]
+
+
+def test_a_flagged_lone_hypothesis_is_kept_when_the_pool_has_nothing_better():
+    """A (pruned by its flag at move 0) is revived at move 1, flagged too: both are kept,
+    ranked by score (B1 first)."""
+    script = {
+        ("root", 0): [("B", 0.0), ("A", -1.0, "planarity")],
+        ("B", 1): [("B1", 0.0, "scan")],
+        ("A", 1): [("A1", -1.0, "chi2")],
+    }
+    tracker = _story(script, 2)
+    assert [h.label for h in tracker.alive] == ["B1", "A1"]
+    assert tracker.stats().revivals == 1
+
+
+def test_a_hypothesis_a_forced_closure_replaced_is_pooled_as_before_the_move():
+    """The stepper sets aside the hypothesis it forced a closure on; the tracker pools it as
+    pruned by the move before, so that a revival replays the forced move itself."""
+
+    class _Forcing(_Story):
+        def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
+            if live and t.step == 1:
+                self.superseded.append(h)
+                c = h.fork()
+                c.label = "forced"
+                return [c]
+            return super().advance(h, t, odo, cov, several=several, record=record, live=live)
+
+    first = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
+    first.label = "root"
+    script = {
+        ("root", 0): [("A", 0.0)],
+        ("forced", 2): [("F2", 0.0, "scan")],
+        ("A", 1): [("A1", 0.0)],  # the move unforced, on replay
+        ("A1", 2): [("A2", 0.0)],
+    }
+    tracker = HypothesisTracker(SLAMConfig(), _Forcing(script), first)
+    for k in range(3):
+        tracker.step(traversal(k, 0, obs(ANGLES_B, 0)), np.zeros(3), ODO_COV)
+    assert [h.label for h in tracker.alive] == ["A2"]
 
 
 @pytest.mark.parametrize("pool", [0, 64])

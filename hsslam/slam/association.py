@@ -260,6 +260,36 @@ class Association:
         f = self._look_alike() if cfg.scan_test else 0.0
         if f <= 0.0:
             return 0.0
+        p = self._known_scan_p(obs, signature, heading)
+        score = -math.log(f)
+        if p > cfg.gamma_s:
+            return score
+        if cfg.scan_failure_floor:
+            near = score + math.log(p / cfg.gamma_s) if p > 0.0 else -math.inf
+            return max(near, _clear_failure(cfg.gamma_s, f))
+        return score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
+
+    def known_scan_fails(self, obs: Observation, signature: NodeSignature, heading: float) -> bool:
+        """Whether a known move's scan contradicts the hypothesis that says the arrival is the
+        mapped node with ``signature``: where scans are unique (the look-alike rate ``f`` is
+        0) and the scan fails its test at the known alignment's ``heading`` (p at most
+        ``gamma_s``). False where the scan test is off or places look alike (there a failed
+        scan is scored, :meth:`known_scan`, not flagged).
+
+        Why. Where every place's scan is its own, the scan of a known move is the check that
+        the map put the robot where it is: a wrong closure sends the next known moves to
+        another place's node, whose scan fails (varied world, u = 0.2, seed 0, five injected
+        false closures: each of the three the back end kept was followed within two arrivals
+        by known moves with p_scan = 0, while no true known move of the run, or of seed 1's
+        638, failed). Without it nothing checked them: a known move's gate passes (p 0.1-0.6
+        there) and a lone hypothesis is not scored."""
+        cfg = self.cfg
+        if not cfg.scan_test or self._look_alike() > 0.0:
+            return False
+        return self._known_scan_p(obs, signature, heading) <= cfg.gamma_s
+
+    def _known_scan_p(self, obs: Observation, signature: NodeSignature, heading: float) -> float:
+        """The scan test's p of a known move (cached with MLDA's)."""
         key = (signature.scan, heading)
         p = self._scans.get(obs.scan, key)
         if p is None:
@@ -272,13 +302,7 @@ class Association:
                 outliers=self.scan_outliers,
             )
             self._scans.put(obs.scan, key, p)
-        score = -math.log(f)
-        if p > cfg.gamma_s:
-            return score
-        if cfg.scan_failure_floor:
-            near = score + math.log(p / cfg.gamma_s) if p > 0.0 else -math.inf
-            return max(near, _clear_failure(cfg.gamma_s, f))
-        return score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
+        return p
 
     def _look_alike(self) -> float:
         """``f`` as matches and known moves are scored: the look-alike rate's lower bound, or

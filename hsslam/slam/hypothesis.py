@@ -57,8 +57,8 @@ class MapHypothesis:
     open_after_new: list[int] = field(default_factory=list)
     counts: HypothesisCounts = field(default_factory=HypothesisCounts)
     score: float = 0.0
-    #: Why the latest step made this interpretation doubtful ("chi2" or "planarity"); a
-    #: flagged hypothesis is dropped whenever an unflagged one is alive.
+    #: Why the latest step made this interpretation doubtful ("chi2", "scan" or
+    #: "planarity"); a flagged hypothesis is dropped whenever an unflagged one is alive.
     flag: str | None = None
     last_decision: Decision | None = None
     #: Steps of the injected false closures this interpretation holds

@@ -6,6 +6,9 @@ are alive the move is also evidence: its odometry innovation's log density joins
 an innovation outside the gate flags the hypothesis (``chi2``), and an arrival that cannot be
 the predicted node (another degree or type) contradicts it (``topology``: it is dropped; with
 the multi rule a lone hypothesis too, and the tracker revives a pruned one or ends the run).
+Where scans are unique (look-alike rate 0), a known move whose scan fails its test flags the
+hypothesis too (``scan``, lone or not: :meth:`Association.known_scan_fails`); a flagged lone
+hypothesis makes the tracker ask its pool of pruned ones.
 
 Through an **unexplored** edge MLDA tests the open nodes (:mod:`hsslam.slam.association`).
 With the single rule one outcome is applied: a match is a loop closure (undone when the
@@ -95,6 +98,9 @@ class HypothesisStepper:
         self.forks = 0
         #: Why the latest contradicted hypothesis was dropped (for the tracker's error).
         self.last_contradiction = ""
+        #: Hypotheses a forced closure replaced, as they were before the move; the tracker
+        #: takes them into its revival pool (and clears the list) after each move.
+        self.superseded: list[MapHypothesis] = []
 
     def advance(
         self,
@@ -154,7 +160,10 @@ class HypothesisStepper:
         arrival = Arrival(m.t.step, True, "match", -1, dict(decision.counts))
         held = self._close(trial, m, match, arrival, undo=False)
         self.injector.taken(trial, m.t.step, match[0], held)
-        return trial if held else None
+        if not held:
+            return None
+        self.superseded.append(h)
+        return trial
 
     def _known(
         self,
@@ -194,6 +203,12 @@ class HypothesisStepper:
                 h.score += self._known_score(h, m, node, alignment, gate)
                 if gate.p_value <= cfg.gamma_o:
                     h.flag = "chi2"
+        if (
+            cfg.multi_hypothesis
+            and h.flag is None
+            and self.association.known_scan_fails(t.arrival, h.signatures[node], alignment.heading)
+        ):
+            h.flag = "scan"
         self._move_known(h, m, node, alignment)
         return [h, *alternatives]
 

@@ -4,8 +4,10 @@ After every traversal the hypotheses are ranked by score (best first; ties keep 
 so runs are deterministic) and pruned, in this order:
 
 1. **flags**: a hypothesis whose latest step put a known move outside the odometry gate
-   (``chi2``) or made its map non-planar (``planarity``) is dropped when an unflagged one is
-   alive (a lone flagged one is kept: some interpretation must remain);
+   (``chi2``), failed a known move's scan where scans are unique (``scan``) or made its map
+   non-planar (``planarity``) is dropped when an unflagged one is alive (when every one is
+   flagged, the pool of pruned hypotheses is asked first, see Revival; if it has none to
+   offer, they are kept: some interpretation must remain);
 2. **ratio**: those less likely than the best by more than ``hypothesis_ratio``;
 3. **bound**: all but the ``max_hypotheses`` best.
 
@@ -21,9 +23,15 @@ proof. The last ``revival_pool`` pruned hypotheses are kept with the traversals 
 (latest first). When an arrival contradicts every live hypothesis, the set pruned last is
 revived and replayed through those traversals (ranked and pruned as at every step, but what the
 replay prunes is not kept again); if none of it survives to the present, the set pruned before
-it is tried, and so on back. Only when the pool is exhausted does the run end. Scores stay
-comparable across commits: a commit's reset is added to an offset that the pool's scores are
-kept against.
+it is tried, and so on back. Only when the pool is exhausted does the run end. A flag is
+evidence short of a proof: when every live hypothesis is flagged, the pool is asked the same
+way, and what it revives joins them, ranked and pruned with them (the flagged ones then go to
+the pool when a revived one is clean; so a wrong closure that a known move's scan exposes is
+undone). Scores stay comparable across commits: a commit's reset is added to an offset that
+the pool's scores are kept against.
+
+A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
+the pool as it was before that move, so that a revival replays the move unforced.
 """
 
 from __future__ import annotations
@@ -40,7 +48,7 @@ from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.records import SLAMError
 from hsslam.slam.stepper import HypothesisStepper
 
-PRUNE_REASONS = ("chi2", "topology", "planarity", "ratio", "bound")
+PRUNE_REASONS = ("chi2", "scan", "topology", "planarity", "ratio", "bound")
 
 
 @dataclass(frozen=True)
@@ -127,6 +135,13 @@ class HypothesisTracker:
                 )
             self.revivals += 1
             born = len(kept)
+        elif all(h.flag is not None for h, _ in kept):
+            revived = self._revive(move)
+            if revived:
+                self.revived = True
+                self.revivals += 1
+                merged = sorted(kept + revived, key=lambda c: -c[0].score)
+                kept, born = self._prune(merged, bury=move), len(merged)
         if kept[0][1] != 0:
             kept[0][0].strategy.reset()
         self.alive = [h for h, _ in kept]
@@ -167,6 +182,12 @@ class HypothesisTracker:
             if not kids:
                 self.dropped.append((h, "topology"))
             children.extend((child, rank) for child in kids)
+        if bury is not None and self._keep_pool:
+            # Hypotheses a forced closure replaced: as they were before this move, so that a
+            # revival replays the move without the force.
+            for h in self.stepper.superseded:
+                self._pool.append(_Grave(bury - 1, h, h.score + self._offset))
+        self.stepper.superseded.clear()
         if not children:
             return [], 0
         children.sort(key=lambda c: -c[0].score)
