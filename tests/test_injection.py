@@ -143,3 +143,26 @@ def test_a_replay_of_an_injected_run_is_the_same_run(injected, tmp_path):
     assert clean.summary["injected_false_closures"]["injected"] == 0
     with open(tmp_path / "clean" / "associations.csv", newline="") as f:
         assert all(r["outcome"] != "ambiguous" for r in csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_a_wrong_closure_that_a_known_scan_exposes_is_undone_by_revival():
+    """Varied blocks (every scan its own), u = 0.2, three forced closures, all kept by the
+    back end. The second and third are each followed within two arrivals by a known move
+    whose scan fails: the lone hypothesis holding them is flagged, and the one the force
+    replaced, revived from the pool and replayed through the forced move unforced, takes
+    over. The first one sits where the robot does not drive its node's older edges again: it
+    is undone only by a topology contradiction 317 arrivals later. Pinned: a change of any
+    decision shows in the counts."""
+    config = SLAMConfig().with_overrides(
+        inject_false_closures=3, injection={"false_closures": 3, "min_gap": 3, "max_gap": 10}
+    )
+    world = WorldSpec(size_m=1500, nodes=60, seed=2, blocks="varied")
+    r = run(world, uncertainty=0.2, seed=2, config=config, out=None, progress=False)
+    s = r.summary["injected_false_closures"]
+    assert (s["injected"], s["detected"], s["undone"], s["wrong_by_truth"]) == (3, 3, 3, 3)
+    assert s["detected_by"][1:] == ["revival+scan", "revival+scan"]
+    assert s["arrivals_to_detect"] == [317, 2, 2]
+    assert r.summary["map_correct"] is True and r.summary["arrivals"] == 432
+    assert r.summary["associations"]["false_match"] == 0
+    assert r.summary["hypotheses"]["pruned"]["scan"] >= 2

@@ -207,6 +207,7 @@ def test_the_sweep_record_reads_the_report(live):
     )  # fmt: skip
     assert rec.hypotheses_bound == h["pruned"].get("bound", 0)
     assert rec.hypotheses_revivals == h["revivals"] and rec.hypotheses_max_alive >= 1
+    assert (rec.injected, rec.injected_detected, rec.injected_undone) == (0, 0, 0)
     no_truth = dataclasses.replace(live, metrics=None, travel_length_m=None,
                                    ground_truth_note="none here")  # fmt: skip
     with pytest.raises(SweepError, match="no ground truth \\(none here\\)"):

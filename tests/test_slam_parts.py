@@ -445,6 +445,9 @@ class _Scripted:
         self.forks = 0
         self.superseded = []
 
+    def settle_far(self, look_alike):
+        pass
+
     def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
         if not record:
             return []
@@ -498,6 +501,9 @@ class _Story:
         self.superseded = []
         self.last_contradiction = "scripted"
         self.move = 0
+
+    def settle_far(self, look_alike):
+        pass
 
     def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
         out = []

@@ -635,8 +635,13 @@ _HYPOTHESES = ("hypotheses_max_alive", "hypotheses_forks", "hypotheses_commits",
                "hypotheses_bound", "hypotheses_revivals")  # fmt: skip
 
 
+_INJECTED = ("injected", "injected_detected", "injected_undone")
+
+
 @pytest.mark.parametrize(
-    "missing", [("associator", *_HYPOTHESES), _HYPOTHESES], ids=["no-associator", "no-hypotheses"]
+    "missing",
+    [("associator", *_HYPOTHESES, *_INJECTED), (*_HYPOTHESES, *_INJECTED), _INJECTED],
+    ids=["no-associator", "no-hypotheses", "no-injected"],
 )
 def test_a_table_written_before_added_columns_still_reads(tmp_path, missing):
     from hsslam.eval.sweep_table import format_row
@@ -662,7 +667,7 @@ def test_appending_to_an_older_table_rewrites_it_in_this_versions_columns(tmp_pa
 
     path = tmp_path / "sweep.csv"
     first = _old_record()
-    _write_old_table(path, first, ("associator", *_HYPOTHESES))
+    _write_old_table(path, first, ("associator", *_HYPOTHESES, *_INJECTED))
     second = replace(
         first, key=run_key("rnna", "{}", 0.1, (1.0, 1.0), 1), seed_index=1, hypotheses_forks=7
     )

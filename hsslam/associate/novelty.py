@@ -48,6 +48,13 @@ from hsslam.backend import PoseGraph, mahalanobis_gate
 FAR_D2 = 100.0
 
 
+#: The upper bound of the look-alike rate ``f`` below which scans count as unique
+#: (:attr:`NewPlaceModel.unique`): 77 scan tests against certainly different places without
+#: a pass. A world whose places look alike at ``f`` 0.07 (the least measured on the
+#: identical-block world, 0.07-0.15) shows no pass in 77 tests with probability 0.4 %.
+UNIQUE_SCANS = 0.03
+
+
 @dataclass
 class NewPlaceModel:
     """Counts of scan tests against certainly different places, and what they imply."""
@@ -81,6 +88,14 @@ class NewPlaceModel:
         if self.passes == 0:
             return 0.0
         return _beta_ppf(0.1, self.passes, self.tests - self.passes + 1)
+
+    @property
+    def unique(self) -> bool:
+        """Whether scans are shown to be unique: no test against certainly different places
+        has passed, in enough of them that the upper bound of ``f`` is at most
+        :data:`UNIQUE_SCANS` (77 tests). Then a scan that passes against a mapped node is
+        that node (see :meth:`hsslam.slam.stepper.HypothesisStepper.advance`)."""
+        return self.passes == 0 and self.look_alike_upper <= UNIQUE_SCANS
 
     @property
     def look_alike_upper(self) -> float:

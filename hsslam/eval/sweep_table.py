@@ -32,6 +32,7 @@ from hsslam.safeio import open_regular
 if TYPE_CHECKING:
     from hsslam.eval.report import RunReport
     from hsslam.slam.tracker import HypothesisStats
+    from hsslam.slam.injection import InjectionStats
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,11 @@ class SweepRecord:
     hypotheses_commits: int = 0
     hypotheses_bound: int = 0
     hypotheses_revivals: int = 0
+    #: Injected false closures (``injection.false_closures``; ``summary.json``
+    #: ``injected_false_closures``): forced, detected, undone.
+    injected: int = 0
+    injected_detected: int = 0
+    injected_undone: int = 0
     wall_time_s: float = math.nan
     step_time_median_ms: float = math.nan
     step_time_p95_ms: float = math.nan
@@ -149,6 +155,7 @@ def record_from_report(spec: RunSpec, report: RunReport) -> SweepRecord:
         open_nodes_after_new=json.dumps([int(v) for v in s.open_after_new]),
         versions=json.dumps(report.versions, sort_keys=True, separators=(",", ":")),
         **_hypothesis_fields(s.hypotheses),
+        **_injection_fields(s.injection),
         wall_time_s=_float(report.wall_time_s),
         step_time_median_ms=_float(steps.median),
         step_time_p95_ms=_float(steps.p95),
@@ -163,6 +170,17 @@ def _hypothesis_fields(h: HypothesisStats) -> dict[str, int]:
         "hypotheses_commits": int(h.commits),
         "hypotheses_bound": int(h.pruned.get("bound", 0)),
         "hypotheses_revivals": int(h.revivals),
+    }
+
+
+def _injection_fields(inj: InjectionStats | None) -> dict[str, int]:
+    """The ``injected*`` columns (0 without injection)."""
+    if inj is None:
+        return {"injected": 0, "injected_detected": 0, "injected_undone": 0}
+    return {
+        "injected": int(inj.injected),
+        "injected_detected": int(inj.detected),
+        "injected_undone": int(inj.undone),
     }
 
 
@@ -296,10 +314,12 @@ def _check_key(record: SweepRecord, source: str) -> None:
 
 #: Columns added after tables were first written, newest last, one tuple per version that
 #: added some; an older table's rows take the fields' defaults (``associator`` ``mlda``, the
-#: hypothesis counts 0: a table written before they were recorded says nothing of them).
+#: hypothesis and injection counts 0: a table written before they were recorded says nothing
+#: of them).
 _ADDED_COLUMNS: tuple[tuple[str, ...], ...] = (
     ("associator",),
     tuple(c for c in COLUMNS if c.startswith("hypotheses_")),
+    ("injected", "injected_detected", "injected_undone"),
 )
 
 

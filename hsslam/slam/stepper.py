@@ -101,6 +101,9 @@ class HypothesisStepper:
         #: Hypotheses a forced closure replaced, as they were before the move; the tracker
         #: takes them into its revival pool (and clears the list) after each move.
         self.superseded: list[MapHypothesis] = []
+        #: The best hypothesis' far scan tests of this move, held back for
+        #: :meth:`settle_far` when they contradicted it.
+        self.pending_far: tuple[bool, ...] = ()
 
     def advance(
         self,
@@ -131,11 +134,16 @@ class HypothesisStepper:
             self.robust.explore(h, t, visit, depart_slot, odo, cov)
             return [h]
         decision = self.association.decide(h, t, visit, depart_slot, odo, cov)
-        if record:
+        contradicted = self._far_contradiction(decision)
+        if record and contradicted:
+            self.pending_far = decision.far_scan  # the tracker records it, or not
+        elif record:
             self.association.new_place.record(decision.far_scan)
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         h.last_decision = decision
         move = _Move(t, visit, depart_slot, odo, cov, log_edge)
+        if contradicted:
+            h.flag = "scan"
         forced = self._forced(h, move, decision) if live and self.injector else None
         if forced is not None:
             return [forced]
@@ -144,6 +152,35 @@ class HypothesisStepper:
         match, outcome = self.association.single(decision)
         self._settle(h, move, decision, match, outcome)
         return [h]
+
+    def _far_contradiction(self, decision: Decision) -> bool:
+        """Whether the arrival's scan passed against a mapped node that the odometry puts
+        certainly elsewhere (a far scan test) while scans are shown to be unique
+        (:attr:`~hsslam.associate.novelty.NewPlaceModel.unique`): either the first look-alike
+        of the world, or the robot is at that node and the hypothesis' geometry is wrong.
+
+        Why. A false closure the back end kept can sit where the robot does not drive its
+        node's older edges again, so no known move checks it; its bent geometry then makes
+        the true revisits fail the odometry gate (varied world u = 0.2, sweep seed index 0,
+        five injected: the fifth was never undone, 302 revisits missed), and the first far
+        scan test to pass (at 25 arrivals there, the forced node itself at d2 = 115.6) is the
+        evidence. The hypothesis is flagged ``scan``; the tracker asks its pool, and records
+        the test into the look-alike rate only when nothing better explains it
+        (:meth:`settle_far`)."""
+        return (
+            self.config.association.multi_hypothesis
+            and any(decision.far_scan)
+            and self.association.new_place.unique
+        )
+
+    def settle_far(self, look_alike: bool) -> None:
+        """The far scan tests held back by :meth:`_far_contradiction`: recorded into the
+        look-alike rate when ``look_alike`` (the flagged hypothesis stayed best: a place looks
+        like another after all), dropped when a clean hypothesis took over (the pass was that
+        hypothesis' revisit, not a look-alike)."""
+        if look_alike and self.pending_far:
+            self.association.new_place.record(self.pending_far)
+        self.pending_far = ()
 
     def _forced(self, h: MapHypothesis, m: _Move, decision: Decision) -> MapHypothesis | None:
         """The injector's wrong match forced on a fork of ``h`` when this arrival is chosen;

@@ -142,6 +142,7 @@ class HypothesisTracker:
                 self.revivals += 1
                 merged = sorted(kept + revived, key=lambda c: -c[0].score)
                 kept, born = self._prune(merged, bury=move), len(merged)
+        self.stepper.settle_far(kept[0][0].flag is not None)
         if kept[0][1] != 0:
             kept[0][0].strategy.reset()
         self.alive = [h for h, _ in kept]
