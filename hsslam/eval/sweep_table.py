@@ -31,8 +31,8 @@ from hsslam.safeio import open_regular
 
 if TYPE_CHECKING:
     from hsslam.eval.report import RunReport
-    from hsslam.slam.tracker import HypothesisStats
     from hsslam.slam.injection import InjectionStats
+    from hsslam.slam.tracker import HypothesisStats
 
 
 @dataclass(frozen=True)
