@@ -63,6 +63,10 @@ def test_look_alike_rate_is_a_lower_bound(n):
     # None passed: the 90 % upper bound solves (1 - p)^n = 0.1; all passed: it is 1.
     assert model.look_alike_upper == pytest.approx(1.0 - 0.1 ** (1 / n), rel=1e-9)
     assert every.look_alike_upper == 1.0 and NewPlaceModel().look_alike_upper == 1.0
+    # Scans count as unique once (1 - p)^n = 0.1 puts p at most 3 %: n >= 76, and no pass.
+    assert model.unique == (n >= 76) and not every.unique
+    model.record([True])
+    assert not model.unique
 
 
 def test_look_alike_rate_of_a_warehouse_like_sample():

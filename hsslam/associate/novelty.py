@@ -49,9 +49,9 @@ FAR_D2 = 100.0
 
 
 #: The upper bound of the look-alike rate ``f`` below which scans count as unique
-#: (:attr:`NewPlaceModel.unique`): 77 scan tests against certainly different places without
+#: (:attr:`NewPlaceModel.unique`): 76 scan tests against certainly different places without
 #: a pass. A world whose places look alike at ``f`` 0.07 (the least measured on the
-#: identical-block world, 0.07-0.15) shows no pass in 77 tests with probability 0.4 %.
+#: identical-block world, 0.07-0.15) shows no pass in 76 tests with probability 0.4 %.
 UNIQUE_SCANS = 0.03
 
 
@@ -93,7 +93,7 @@ class NewPlaceModel:
     def unique(self) -> bool:
         """Whether scans are shown to be unique: no test against certainly different places
         has passed, in enough of them that the upper bound of ``f`` is at most
-        :data:`UNIQUE_SCANS` (77 tests). Then a scan that passes against a mapped node is
+        :data:`UNIQUE_SCANS` (76 tests). Then a scan that passes against a mapped node is
         that node (see :meth:`hsslam.slam.stepper.HypothesisStepper.advance`)."""
         return self.passes == 0 and self.look_alike_upper <= UNIQUE_SCANS
 

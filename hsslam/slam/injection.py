@@ -17,19 +17,23 @@ sensed marks it wrong (MLDA's own tests); ground truth checks it afterwards, in 
 
 What the SLAM does with it. The forced match goes to the back end like any closure: when the
 chi-square rejects it there and then it is undone (detected after 0 arrivals,
-``closure_chi2``) and
-the arrival is decided as MLDA decides it: the closure is tried on a fork of the hypothesis,
-dropped on rejection, so that a rejected injection leaves no trace in the graph (iSAM2's
-factor removal would leave a relinearised graph, and later decisions would drift). Otherwise the hypothesis holds it, with nothing
-added to its score (a forced match is no evidence), and from then on lives or dies by the
-usual tests: a known move outside the gate, a topology contradiction (then the revival of a
-hypothesis pruned before, which re-decides the arrival unforced), non-planarity, the ratio to
-the other hypotheses.
+``closure_chi2``) and the arrival is decided as MLDA decides it: the closure is tried on a
+fork of the hypothesis, dropped on rejection, so that a rejected injection leaves no trace in
+the graph (iSAM2's factor removal would leave a relinearised graph, and later decisions would
+drift). Otherwise the hypothesis holds it, with nothing added to its score (a forced match is
+no evidence), and the hypothesis it replaced goes to the tracker's revival pool as it was
+before the move, as any pruned interpretation would (:attr:`HypothesisStepper.superseded`).
+From then on the forced one lives or dies by the usual tests: a known move outside the gate,
+a topology contradiction, non-planarity, the ratio to the other hypotheses, and where scans
+are unique a known move whose scan fails or a far scan test that passes (``scan``); a flag
+on every live hypothesis makes the tracker revive from the pool, and the replaced hypothesis,
+replayed through the forced move without the force, takes over.
 
 Accounting (:class:`InjectionStats`). An injection is **detected** when no live hypothesis
 holds it any more: after how many arrivals, and by what (why the tracker dropped the last
-hypotheses holding it: ``chi2`` a known move outside the gate, ``topology``, ``planarity``,
-``ratio``, ``bound``, with ``revival`` when every live one was contradicted; or
+hypotheses holding it: ``chi2`` a known move outside the gate, ``scan``, ``topology``,
+``planarity``, ``ratio``, ``bound``, with ``revival`` when every live one was contradicted or
+flagged and pruned ones were revived; or
 ``closure_chi2``, the back end's test of the closure itself); **undone** when the final best
 hypothesis does not hold it.
 """

@@ -25,7 +25,8 @@ fits.
 With ``injection.false_closures`` an arrival chosen by the
 :class:`~hsslam.slam.injection.FalseClosureInjector` is first forced to a wrong match, on a
 fork; only when the back end's chi-square rejects it at once (the fork is dropped) is it
-decided as above.
+decided as above. When it holds, the hypothesis it replaced is set aside (``superseded``) for
+the tracker's revival pool.
 """
 
 from __future__ import annotations
