@@ -200,8 +200,10 @@ class AssociationConfig(_Section):
     revival_pool
         Multi-hypothesis: how many pruned hypotheses (by the ratio, the bound or a flag) are
         kept, latest first, to be revived when every live hypothesis is contradicted by an
-        arrival: those pruned last are replayed through the traversals since, and if none of
-        them survives, those pruned before them (:mod:`hsslam.slam.tracker`). A contradiction
+        arrival (or flagged: a known move outside the gate, a scan that contradicts it where
+        scans are unique, non-planarity): those pruned last are replayed through the
+        traversals since, and if none of them survives, those pruned before them
+        (:mod:`hsslam.slam.tracker`). A contradiction
         proves the live set wrong, so the interpretation must be among those dropped; without
         the pool such a run ends ``diverged``. 0 turns it off.
     scan_near_miss
