@@ -31,7 +31,7 @@ from hsslam.associate import (
     scan_test,
 )
 from hsslam.associate.records import wrap
-from hsslam.associate.scan import clutter_outliers
+from hsslam.associate.scan import clutter_outliers, scan_descriptor
 from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.robot.faults import apply_clutter
 from hsslam.robot.records import Observation, Scan
@@ -739,3 +739,21 @@ def test_innovation_log_likelihood_is_scipys_student_t_and_gaussian(e, sd, rho, 
     assert innovation_log_likelihood(d2, cov, dof) == pytest.approx(t, rel=1e-9, abs=1e-9)
     g = multivariate_normal(np.zeros(3), cov).logpdf(e)
     assert innovation_log_likelihood(d2, cov) == pytest.approx(g, rel=1e-9, abs=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(shift=st.integers(0, N_BEAMS - 1), seed=st.integers(0, 2**31 - 1))
+def test_a_scan_descriptor_ignores_the_robots_heading_and_tells_places_apart(shift, seed):
+    """Turning the robot by whole beams shifts the range profile cyclically: the descriptor
+    is unchanged (to rounding). A T and a + crossing seen from the same spot differ by far
+    more than sensor noise does (two noisy scans of one place)."""
+    rng = np.random.default_rng(seed)
+    scan = cast(WORLDS["T"], np.zeros(3), rng, 0.05)
+    turned = Scan(np.roll(scan.ranges, shift), scan.angle_min, scan.angle_increment, MAX_RANGE)
+    assert np.allclose(scan_descriptor(turned), scan_descriptor(scan), rtol=0, atol=1e-9)
+    again = scan_descriptor(cast(WORLDS["T"], np.zeros(3), rng, 0.05))
+    other = scan_descriptor(cast(WORLDS["plus"], np.zeros(3), rng, 0.05))
+    noise = np.linalg.norm(again - scan_descriptor(scan))
+    assert np.linalg.norm(other - scan_descriptor(scan)) > 10 * noise
+    half = Scan(scan.ranges[: N_BEAMS // 2], scan.angle_min, scan.angle_increment, MAX_RANGE)
+    assert scan_descriptor(half) is None

@@ -152,8 +152,10 @@ def test_a_wrong_closure_that_a_known_scan_exposes_is_undone_by_revival():
     whose scan fails: the lone hypothesis holding them is flagged, and the one the force
     replaced, revived from the pool and replayed through the forced move unforced, takes
     over. The first one sits where the robot does not drive its node's older edges again: it
-    is undone only by a topology contradiction 317 arrivals later. Pinned: a change of any
-    decision shows in the counts."""
+    is undone 189 arrivals later, when an arrival that MLDA matched to nothing passes the scan
+    test against a mapped node outside its candidates (``Association.recognized``; before
+    that check, by a topology contradiction after 317). Pinned: a change of any decision
+    shows in the counts."""
     config = SLAMConfig().with_overrides(
         inject_false_closures=3, injection={"false_closures": 3, "min_gap": 3, "max_gap": 10}
     )
@@ -161,8 +163,8 @@ def test_a_wrong_closure_that_a_known_scan_exposes_is_undone_by_revival():
     r = run(world, uncertainty=0.2, seed=2, config=config, out=None, progress=False)
     s = r.summary["injected_false_closures"]
     assert (s["injected"], s["detected"], s["undone"], s["wrong_by_truth"]) == (3, 3, 3, 3)
-    assert s["detected_by"][1:] == ["revival+scan", "revival+scan"]
-    assert s["arrivals_to_detect"] == [317, 2, 2]
-    assert r.summary["map_correct"] is True and r.summary["arrivals"] == 432
+    assert s["detected_by"] == ["revival+scan+topology", "revival+scan", "revival+scan"]
+    assert s["arrivals_to_detect"] == [189, 2, 2]
+    assert r.summary["map_correct"] is True and r.summary["arrivals"] == 310
     assert r.summary["associations"]["false_match"] == 0
-    assert r.summary["hypotheses"]["pruned"]["scan"] >= 2
+    assert r.summary["hypotheses"]["pruned"]["scan"] == 3

@@ -420,6 +420,27 @@ def scan_test(
     return ScanTest(p, stat, n, kept, (float(d[0]), float(d[1]), float(d[2])))
 
 
+#: Harmonics of a full scan's range profile kept by :func:`scan_descriptor`.
+DESCRIPTOR_HARMONICS = 16
+
+
+def scan_descriptor(scan: Scan) -> np.ndarray | None:
+    """A rotation-invariant summary of a full-turn scan, for ranking which mapped places an
+    arrival may be: the magnitudes of the first :data:`DESCRIPTOR_HARMONICS` Fourier
+    harmonics of its range profile (ranges clipped to ``max_range``), over the beam count.
+    Turning the robot shifts the profile cyclically, which changes only the phases. ``None``
+    for a scan that is not a full turn (a shift is then no rotation) or has no beams.
+
+    Only a ranking: the scan test decides (:meth:`hsslam.slam.association.Association.
+    recognized`)."""
+    ranges = np.asarray(scan.ranges, dtype=float)
+    n = ranges.size
+    if n == 0 or n * scan.angle_increment < TWO_PI * (1.0 - 1e-6):
+        return None
+    r = np.minimum(np.where(np.isfinite(ranges), ranges, scan.max_range), scan.max_range)
+    return np.abs(np.fft.rfft(r))[:DESCRIPTOR_HARMONICS] / n
+
+
 def scan_probability(
     obs_scan: Scan, heading: float, sig_scan: Scan, sigma_range: float, **kwargs: float
 ) -> float:

@@ -36,15 +36,26 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from hsslam.associate import Alignment, Candidate, Decision, NodeSignature, mlda
+from hsslam.associate.deterministic import deterministic_alignments
 from hsslam.associate.mlda import ScanCache
 from hsslam.associate.novelty import EdgePrior, NewPlaceModel, log_vacancy, place_density
 from hsslam.associate.odometry import GraphOdometryTest
-from hsslam.associate.scan import SCAN_SIGMA_OFFSET, clutter_outliers, scan_probability
+from hsslam.associate.scan import (
+    SCAN_SIGMA_OFFSET,
+    clutter_outliers,
+    scan_descriptor,
+    scan_probability,
+)
 from hsslam.config import SLAMConfig
-from hsslam.robot.records import Observation, Traversal
+from hsslam.robot.records import Observation, Scan, Traversal
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.records import Visit
+
+#: Mapped nodes scan-tested by :meth:`Association.recognized`, the nearest by descriptor: the
+#: descriptor only ranks (the same place is the nearest by far where scans are unique), and
+#: each test costs about 2 ms.
+RECOGNITION_CANDIDATES = 2
 
 
 @dataclass(frozen=True)
@@ -87,6 +98,8 @@ class Association:
         self._lengths: dict[int, tuple[MapHypothesis, list[float]]] = {}
         self._densities: dict[int, tuple[MapHypothesis, float | None]] = {}
         self._vacancies: dict[int, tuple[MapHypothesis, float]] = {}
+        #: Scan descriptors by the scan's identity (the scan held, so its id stays its own).
+        self._descriptors: dict[int, tuple[Scan, np.ndarray | None]] = {}
 
     def decide(
         self,
@@ -268,6 +281,51 @@ class Association:
             near = score + math.log(p / cfg.gamma_s) if p > 0.0 else -math.inf
             return max(near, _clear_failure(cfg.gamma_s, f))
         return score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
+
+    def recognized(self, h: MapHypothesis, obs: Observation, decision: Decision) -> bool:
+        """Whether an arrival that MLDA matched to nothing passes the scan test against a
+        mapped node MLDA did not test (one of the :data:`RECOGNITION_CANDIDATES` nearest by
+        :func:`~hsslam.associate.scan.scan_descriptor` among the nodes of its degree and
+        type, under each alignment of the deterministic layer). Only asked where scans are
+        shown unique: there such a pass says the robot is at that node, and the hypothesis
+        that put it elsewhere (or made the node's way in explored) is wrong.
+
+        Why. A wrong closure that bends the map can leave the true revisits outside MLDA's
+        candidates altogether (their entry slots explored in the bent map): varied world,
+        u = 0.2, sweep seed index 6, five injected: the third was never undone, 306
+        revisits missed, and no far scan test met the true node."""
+        if decision.passing:
+            return False
+        mine = self._descriptor(obs.scan)
+        if mine is None:
+            return False
+        tested = {x.node for x in decision.tested}
+        nodes, descriptors = [], []
+        for node, sig in h.signatures.items():
+            if node in tested or sig.node_type != obs.node_type:
+                continue
+            if sig.slot_angles.size != obs.degree:
+                continue
+            d = self._descriptor(sig.scan)
+            if d is not None:
+                nodes.append(node)
+                descriptors.append(d)
+        if not nodes:
+            return False
+        distance = np.linalg.norm(np.asarray(descriptors) - mine, axis=1)
+        for k in np.argsort(distance, kind="stable")[:RECOGNITION_CANDIDATES]:
+            sig = h.signatures[nodes[int(k)]]
+            for alignment in deterministic_alignments(obs, sig, self.angle_tol):
+                if self._known_scan_p(obs, sig, alignment.heading) > self.cfg.gamma_s:
+                    return True
+        return False
+
+    def _descriptor(self, scan: Scan) -> np.ndarray | None:
+        hit = self._descriptors.get(id(scan))
+        if hit is None:
+            hit = (scan, scan_descriptor(scan))
+            self._descriptors[id(scan)] = hit
+        return hit[1]
 
     def known_scan_fails(self, obs: Observation, signature: NodeSignature, heading: float) -> bool:
         """Whether a known move's scan contradicts the hypothesis that says the arrival is the

@@ -135,9 +135,10 @@ class HypothesisStepper:
             self.robust.explore(h, t, visit, depart_slot, odo, cov)
             return [h]
         decision = self.association.decide(h, t, visit, depart_slot, odo, cov)
-        contradicted = self._far_contradiction(decision)
+        held_back = self._scan_contradiction(h, t, decision)
+        contradicted = held_back is not None
         if record and contradicted:
-            self.pending_far = decision.far_scan  # the tracker records it, or not
+            self.pending_far = held_back  # the tracker records it, or not
         elif record:
             self.association.new_place.record(decision.far_scan)
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
@@ -154,11 +155,17 @@ class HypothesisStepper:
         self._settle(h, move, decision, match, outcome)
         return [h]
 
-    def _far_contradiction(self, decision: Decision) -> bool:
-        """Whether the arrival's scan passed against a mapped node that the odometry puts
-        certainly elsewhere (a far scan test) while scans are shown to be unique
-        (:attr:`~hsslam.associate.novelty.NewPlaceModel.unique`): either the first look-alike
-        of the world, or the robot is at that node and the hypothesis' geometry is wrong.
+    def _scan_contradiction(
+        self, h: MapHypothesis, t: Traversal, decision: Decision
+    ) -> tuple[bool, ...] | None:
+        """Where scans are shown to be unique
+        (:attr:`~hsslam.associate.novelty.NewPlaceModel.unique`), whether the arrival's scan
+        passed against a mapped node that this hypothesis says it cannot be: one the odometry
+        puts certainly elsewhere (a far scan test), or, when MLDA matched nothing, one it did
+        not test at all (:meth:`Association.recognized`). Either the world's first
+        look-alike, or the robot is at that node and the hypothesis' map is wrong. Returns
+        the scan tests to hold back for :meth:`settle_far` (the far ones, and a passing one
+        for a recognition), or ``None`` when nothing contradicts.
 
         Why. A false closure the back end kept can sit where the robot does not drive its
         node's older edges again, so no known move checks it; its bent geometry then makes
@@ -166,16 +173,17 @@ class HypothesisStepper:
         five injected: the fifth was never undone, 302 revisits missed), and the first far
         scan test to pass (at 25 arrivals there, the forced node itself at d2 = 115.6) is the
         evidence. The hypothesis is flagged ``scan``; the tracker asks its pool, and records
-        the test into the look-alike rate only when nothing better explains it
-        (:meth:`settle_far`)."""
-        return (
-            self.config.association.multi_hypothesis
-            and any(decision.far_scan)
-            and self.association.new_place.unique
-        )
+        the tests into the look-alike rate only when nothing better explains them."""
+        if not (self.config.association.multi_hypothesis and self.association.new_place.unique):
+            return None
+        if any(decision.far_scan):
+            return decision.far_scan
+        if self.association.recognized(h, t.arrival, decision):
+            return (*decision.far_scan, True)
+        return None
 
     def settle_far(self, look_alike: bool) -> None:
-        """The far scan tests held back by :meth:`_far_contradiction`: recorded into the
+        """The scan tests held back by :meth:`_scan_contradiction`: recorded into the
         look-alike rate when ``look_alike`` (the flagged hypothesis stayed best: a place looks
         like another after all), dropped when a clean hypothesis took over (the pass was that
         hypothesis' revisit, not a look-alike)."""
