@@ -588,16 +588,17 @@ def test_when_every_live_hypothesis_is_flagged_the_pool_is_asked_and_a_clean_one
 
 
 def test_a_flagged_lone_hypothesis_is_kept_when_the_pool_has_nothing_better():
-    """A (pruned by its flag at move 0) is revived at move 1, flagged too: both are kept,
-    ranked by score (B1 first)."""
+    """A (pruned by its flag at move 0) is replayed at move 1 and flagged too: it is no
+    better explanation, so B1 is kept alone and A1 goes back to the pool."""
     script = {
         ("root", 0): [("B", 0.0), ("A", -1.0, "planarity")],
-        ("B", 1): [("B1", 0.0, "scan")],
-        ("A", 1): [("A1", -1.0, "chi2")],
+        ("B", 1): [("B1", -5.0, "scan")],
+        ("A", 1): [("A1", 0.0, "chi2")],
     }
     tracker = _story(script, 2)
-    assert [h.label for h in tracker.alive] == ["B1", "A1"]
-    assert tracker.stats().revivals == 1
+    assert [h.label for h in tracker.alive] == ["B1"]
+    assert tracker.stats().revivals == 0
+    assert [(g.move, g.hypothesis.label) for g in tracker._pool] == [(1, "A1")]
 
 
 def test_a_hypothesis_a_forced_closure_replaced_is_pooled_as_before_the_move():

@@ -26,8 +26,8 @@ replay prunes is not kept again); if none of it survives to the present, the set
 it is tried, and so on back. Only when the pool is exhausted does the run end. A flag is
 evidence short of a proof: when every live hypothesis is flagged, the pool is asked the same
 way, and what it revives joins them, ranked and pruned with them (the flagged ones then go to
-the pool when a revived one is clean; so a wrong closure that a known move's scan exposes is
-undone). Scores stay comparable across commits: a commit's reset is added to an offset that
+the pool; only a group with a clean survivor is taken, groups that survive flagged go back
+to the pool; so a wrong closure that a known move's scan exposes is undone). Scores stay comparable across commits: a commit's reset is added to an offset that
 the pool's scores are kept against.
 
 A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
@@ -136,7 +136,7 @@ class HypothesisTracker:
             self.revivals += 1
             born = len(kept)
         elif all(h.flag is not None for h, _ in kept):
-            revived = self._revive(move)
+            revived = self._revive(move, clean=True)
             if revived:
                 self.revived = True
                 self.revivals += 1
@@ -194,9 +194,23 @@ class HypothesisTracker:
         children.sort(key=lambda c: -c[0].score)
         return self._prune(children, bury=bury), len(children)
 
-    def _revive(self, move: int) -> list[tuple[MapHypothesis, int]]:
+    def _revive(self, move: int, *, clean: bool = False) -> list[tuple[MapHypothesis, int]]:
         """Pruned hypotheses replayed up to ``move`` (inclusive), latest pruned first; empty
-        when none survives."""
+        when none survives. ``clean``: a group counts only when one of its survivors is
+        unflagged at ``move``; groups that survive flagged go back to the pool (as pruned by
+        ``move``), since a flagged hypothesis is no better explanation than the flagged live
+        ones, and their scores, replayed alone (a lone hypothesis' known moves are not
+        scored), do not compare with the live ones' (varied world, sweep seed index 8: a
+        revived hypothesis holding an injected closure outranked the true one that way)."""
+        flagged: list[MapHypothesis] = []
+        try:
+            return self._revive_from_pool(move, clean, flagged)
+        finally:
+            self._pool.extend(_Grave(move, h, h.score + self._offset) for h in flagged)
+
+    def _revive_from_pool(
+        self, move: int, clean: bool, flagged: list[MapHypothesis]
+    ) -> list[tuple[MapHypothesis, int]]:
         while self._pool:
             start = self._pool[-1].move
             group: list[_Grave] = []
@@ -211,6 +225,9 @@ class HypothesisTracker:
                 kept, _ = self._next([h for h, _ in kept], m, record=False, bury=None)
                 if not kept:
                     break
+            if kept and clean and all(h.flag is not None for h, _ in kept):
+                flagged.extend(h for h, _ in kept)
+                continue
             if kept:
                 return [(h, 1) for h, _ in kept]  # rank 1: the best's plan is forgotten
         return []
