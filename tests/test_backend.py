@@ -647,6 +647,7 @@ def test_indeterminate_with_qr_too_restores_graph_and_names_node(monkeypatch):
 @example(seed=42401008, tx=0.0, ty=0.0, tt=1.0)
 @example(seed=397, tx=0.0, ty=0.0, tt=1.0)  # iSAM2 settles only to ~2e-6 here (30-300 steps)
 @example(seed=397, tx=0.0, ty=1.0, tt=1.0)
+@example(seed=2106, tx=0.0, ty=0.0, tt=1.0)  # small entries off by 2.4e-7 of a 1.5e-2 matrix
 @given(
     seed=st.integers(min_value=0, max_value=2**32 - 1),
     tx=st.floats(min_value=-100.0, max_value=100.0),
@@ -677,10 +678,10 @@ def test_rigid_world_transform_moves_estimates_and_keeps_body_frame_quantities(s
         expected = world.compose(a.estimate(k))
         assert b.estimate(k).equals(expected, 1e-5)
     # iSAM2's Gauss-Newton steps settle to a few 1e-6 (seed 397: 2e-6 after 30, 100 or 300
-    # steps), so the estimates agree to 1e-5 and quantities linearised at them to ~1e-4.
-    np.testing.assert_allclose(
-        a.joint_marginal(1, 4), b.joint_marginal(1, 4), rtol=1e-4, atol=1e-12
-    )
+    # steps), so the estimates agree to 1e-5 and quantities linearised at them to ~1e-4 of
+    # their scale (an entry near 0 only to that share of the matrix's largest: seed 2106).
+    ma, mb = a.joint_marginal(1, 4), b.joint_marginal(1, 4)
+    np.testing.assert_allclose(ma, mb, rtol=1e-4, atol=1e-4 * float(np.abs(mb).max()))
     z = gtsam.Pose2(*rng.uniform(-2.0, 2.0, size=3))
     assert a.mahalanobis_gate(2, 4, z, ODO_COV).d2 == pytest.approx(
         b.mahalanobis_gate(2, 4, z, ODO_COV).d2, rel=1e-4
