@@ -98,7 +98,8 @@ class Association:
         self._lengths: dict[int, tuple[MapHypothesis, list[float]]] = {}
         self._densities: dict[int, tuple[MapHypothesis, float | None]] = {}
         self._vacancies: dict[int, tuple[MapHypothesis, float]] = {}
-        #: Scan descriptors by the scan's identity (the scan held, so its id stays its own).
+        #: Stored scans' descriptors by the scan's identity (the scan held, so its id stays
+        #: its own).
         self._descriptors: dict[int, tuple[Scan, np.ndarray | None]] = {}
 
     def decide(
@@ -273,7 +274,7 @@ class Association:
         f = self._look_alike() if cfg.scan_test else 0.0
         if f <= 0.0:
             return 0.0
-        p = self._known_scan_p(obs, signature, heading)
+        p = self._scan_p(obs, signature, heading)
         score = -math.log(f)
         if p > cfg.gamma_s:
             return score
@@ -296,7 +297,7 @@ class Association:
         revisits missed, and no far scan test met the true node."""
         if decision.passing:
             return False
-        mine = self._descriptor(obs.scan)
+        mine = scan_descriptor(obs.scan)  # (not kept: an arrival's scan is asked once)
         if mine is None:
             return False
         tested = {x.node for x in decision.tested}
@@ -316,7 +317,7 @@ class Association:
         for k in np.argsort(distance, kind="stable")[:RECOGNITION_CANDIDATES]:
             sig = h.signatures[nodes[int(k)]]
             for alignment in deterministic_alignments(obs, sig, self.angle_tol):
-                if self._known_scan_p(obs, sig, alignment.heading) > self.cfg.gamma_s:
+                if self._scan_p(obs, sig, alignment.heading) > self.cfg.gamma_s:
                     return True
         return False
 
@@ -344,10 +345,11 @@ class Association:
         cfg = self.cfg
         if not cfg.scan_test or self._look_alike() > 0.0:
             return False
-        return self._known_scan_p(obs, signature, heading) <= cfg.gamma_s
+        return self._scan_p(obs, signature, heading) <= cfg.gamma_s
 
-    def _known_scan_p(self, obs: Observation, signature: NodeSignature, heading: float) -> float:
-        """The scan test's p of a known move (cached with MLDA's)."""
+    def _scan_p(self, obs: Observation, signature: NodeSignature, heading: float) -> float:
+        """The scan test's p of the arrival against ``signature`` at ``heading`` (cached with
+        MLDA's): a known move's, or a recognition's."""
         key = (signature.scan, heading)
         p = self._scans.get(obs.scan, key)
         if p is None:

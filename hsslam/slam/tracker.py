@@ -203,15 +203,8 @@ class HypothesisTracker:
         scored), do not compare with the live ones' (varied world, sweep seed index 8: a
         revived hypothesis holding an injected closure outranked the true one that way)."""
         flagged: list[MapHypothesis] = []
-        try:
-            return self._revive_from_pool(move, clean, flagged)
-        finally:
-            self._pool.extend(_Grave(move, h, h.score + self._offset) for h in flagged)
-
-    def _revive_from_pool(
-        self, move: int, clean: bool, flagged: list[MapHypothesis]
-    ) -> list[tuple[MapHypothesis, int]]:
-        while self._pool:
+        found: list[tuple[MapHypothesis, int]] = []
+        while self._pool and not found:
             start = self._pool[-1].move
             group: list[_Grave] = []
             while self._pool and self._pool[-1].move == start:
@@ -225,12 +218,12 @@ class HypothesisTracker:
                 kept, _ = self._next([h for h, _ in kept], m, record=False, bury=None)
                 if not kept:
                     break
-            if kept and clean and all(h.flag is not None for h, _ in kept):
+            if clean and all(h.flag is not None for h, _ in kept):
                 flagged.extend(h for h, _ in kept)
-                continue
-            if kept:
-                return [(h, 1) for h, _ in kept]  # rank 1: the best's plan is forgotten
-        return []
+            else:
+                found = [(h, 1) for h, _ in kept]  # rank 1: the best's plan is forgotten
+        self._pool.extend(_Grave(move, h, h.score + self._offset) for h in flagged)
+        return found
 
     def _prune(
         self, ranked: list[tuple[MapHypothesis, int]], *, bury: int | None
