@@ -767,6 +767,7 @@ def _write_outputs(report: RunReport, out: Path) -> None:
         out / "map.png",
         report=report,
         metrics=report.metrics,
+        phantoms=None if report.metrics is None else places_of(list(report.traversals)).phantoms,
     )
 
 

@@ -356,3 +356,34 @@ def test_a_faulty_runs_log_replays_as_the_same_run(tmp_path):
     drawn = live.summary["perception_faults"]["drawn"]
     assert drawn["spurious_nodes"] >= 1 and drawn["cluttered_beams"] > 0
     assert drawn["stop_offset_rms_m"] > 0
+
+
+def test_a_wrong_association_at_a_phantom_is_drawn_to_the_phantoms_place():
+    """map.png marks a wrong association with a dashed line to its true place; where that
+    place is a phantom (a spurious node), the line ends at the phantom's position."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from types import SimpleNamespace
+
+    import matplotlib.pyplot as plt
+
+    from hsslam.eval.metrics import RunMetrics
+    from hsslam.plot.run import _draw_wrong_associations
+    from hsslam.records import Arrival
+    from hsslam.robot.records import Phantom
+
+    gvg = SimpleNamespace(graph={0: None})
+    phantom = Phantom(-1, "pass", (30.0, 40.0), (0, 1, 0), 5.0)
+    slam = SimpleNamespace(arrivals=[Arrival(0, True, "match", 7)])
+    metrics = RunMetrics(None, 0.0, False, 0.0, [-1], ["false_match"])
+    fig, ax = plt.subplots()
+    _draw_wrong_associations(ax, {7: np.array([1.0, 2.0, 0.0])}, slam, metrics, gvg, {-1: phantom})
+    (lines,) = ax.collections
+    np.testing.assert_allclose(lines.get_segments()[0], [[1.0, 2.0], [30.0, 40.0]])
+    # Without the phantoms the place is unknown: nothing is drawn, nothing raises.
+    fig2, ax2 = plt.subplots()
+    _draw_wrong_associations(ax2, {7: np.array([1.0, 2.0, 0.0])}, slam, metrics, gvg, {})
+    assert not ax2.collections
+    plt.close(fig)
+    plt.close(fig2)

@@ -21,7 +21,7 @@ relative_covariance`), which leaves out what the two share; the full marginals a
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from itertools import pairwise
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,7 +33,7 @@ from matplotlib.axes import Axes
 from matplotlib.collections import EllipseCollection, LineCollection
 from matplotlib.patches import Ellipse
 
-from hsslam.eval.metrics import se2_alignment
+from hsslam.eval.metrics import place_xy, se2_alignment
 from hsslam.geometry import relative_covariance
 from hsslam.gvg.graph import GVG
 from hsslam.plot.base import map_figure
@@ -42,6 +42,7 @@ from hsslam.world.grid import OccupancyGrid
 if TYPE_CHECKING:
     from hsslam.eval.metrics import RunMetrics
     from hsslam.eval.report import RunReport
+    from hsslam.robot.records import Phantom
     from hsslam.slam import HSSLAM
 
 TRUE_COLOUR = "#9ecae1"
@@ -69,6 +70,7 @@ def plot_run(
     *,
     report: RunReport | None = None,
     metrics: RunMetrics | None = None,
+    phantoms: Mapping[int, Phantom] | None = None,
     n_sigma: float = 2.0,
     dpi: int = 150,
 ) -> Path:
@@ -77,13 +79,16 @@ def plot_run(
     With ``metrics`` (the run's evaluation against ``gvg``) the estimates are fitted onto the
     truth and wrong map edges and wrong associations are marked; without it the estimates
     are drawn through the true start pose ``start_pose`` (world ``x, y, theta``; the SLAM's
-    map frame is the robot's start pose) and only the graphs are drawn. The title gives the
-    run's figures when its ``report`` is passed.
+    map frame is the robot's start pose) and only the graphs are drawn. ``phantoms``: the
+    places a perception fault made up (by negative id), where a wrong association's true
+    place may be one. The title gives the run's figures when its ``report`` is passed.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = map_figure(grid, faded=True, extra_height=1.3)
-    handles = draw_run(ax, gvg, slam, start_pose, metrics=metrics, n_sigma=n_sigma)
+    handles = draw_run(
+        ax, gvg, slam, start_pose, metrics=metrics, phantoms=phantoms, n_sigma=n_sigma
+    )
     ax.legend(
         handles=handles,
         loc="upper center",
@@ -105,6 +110,7 @@ def draw_run(
     start_pose: np.ndarray,
     *,
     metrics: RunMetrics | None = None,
+    phantoms: Mapping[int, Phantom] | None = None,
     n_sigma: float = 2.0,
 ) -> list[Artist]:
     """Draw a run on ``ax`` (the layers of :func:`plot_run`); returns the legend handles."""
@@ -114,7 +120,7 @@ def draw_run(
     _draw_map_graph(ax, world, slam.map_edges(), gvg, corr, placed)
     ellipses = _draw_relative_ellipses(ax, slam, world, n_sigma)
     if metrics is not None:
-        _draw_wrong_associations(ax, world, slam, metrics, gvg)
+        _draw_wrong_associations(ax, world, slam, metrics, gvg, phantoms or {})
     handles, _ = ax.get_legend_handles_labels()
     return handles if ellipses is None else [*handles, ellipses]
 
@@ -266,14 +272,21 @@ def _draw_relative_ellipses(
 
 
 def _draw_wrong_associations(
-    ax: Axes, world: dict[int, np.ndarray], slam: HSSLAM, metrics: RunMetrics, gvg: GVG
+    ax: Axes,
+    world: dict[int, np.ndarray],
+    slam: HSSLAM,
+    metrics: RunMetrics,
+    gvg: GVG,
+    phantoms: Mapping[int, Phantom],
 ) -> None:
     pairs = []
     for arrival, verdict, truth in zip(
         slam.arrivals, metrics.outcomes, metrics.true_nodes_of_arrivals, strict=False
     ):
-        if verdict in WRONG_VERDICTS and arrival.map_node in world:
-            pairs.append((world[arrival.map_node][:2], gvg.node(truth).xy))
+        # (A true place that is a phantom the caller did not pass has nowhere to be drawn.)
+        known = truth in gvg.graph or truth in phantoms
+        if verdict in WRONG_VERDICTS and arrival.map_node in world and known:
+            pairs.append((world[arrival.map_node][:2], place_xy(truth, gvg, phantoms)))
     if not pairs:
         return
     ax.add_collection(
