@@ -225,16 +225,17 @@ class AssociationConfig(_Section):
         blocks 10 of 10 at each of u = 0.02, 0.05, 0.1, 0.2 with it, as without. Where scans are
         unique (``f = 0``) it does nothing. False: a failed scan rules a match out.
     doubt_unique_scans
-        Multi-hypothesis, while no look-alike has been seen (``f``'s lower bound 0): keep "a
-        new place" as an interpretation beside a match whose scan passed, the match scored
-        with ``f``'s upper bound (:attr:`~hsslam.associate.novelty.NewPlaceModel.look_alike_upper`)
-        instead of taken as certain, and a known move's scan term the same way. Identical
-        blocks at u = 0.3, seeds 0-2: 3 of 3 maps right with it, 1 of 3 without (a look-alike
-        taken for a revisit at the 67th arrival, after 0 of 21 scan tests against other places
-        had passed). Off by default: where scans are unique the upper bound falls only as
-        2.3 / tests, and the varied 100-node world at u = 0.2 forks 297 times and drives 711
-        arrivals with it, none and 443 without. Off: a passing scan is the same place until a
-        look-alike is seen.
+        Multi-hypothesis. By default a match whose scan passed is doubted (scored with the
+        upper bound of the look-alike rate ``f``,
+        :attr:`~hsslam.associate.novelty.NewPlaceModel.look_alike_upper`, with "a new place"
+        kept beside it) only while neither a look-alike has been seen nor scans are shown
+        unique (:attr:`~hsslam.associate.novelty.NewPlaceModel.unique`: ``f``'s upper bound at
+        most 3 %, 76 tests without a pass); once they are, the interpretations that took a new
+        place beside a passing scan are dropped (the place was the mapped one). True: doubt
+        also after scans are shown unique, as long as no look-alike has been seen (the
+        earlier rule for u = 0.3 on identical blocks; the varied 100-node world at u = 0.2
+        forks 297 times and drives 711 arrivals with it, where doubting until shown unique
+        drives 502). False: the default.
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a

@@ -147,15 +147,14 @@ def test_a_replay_of_an_injected_run_is_the_same_run(injected, tmp_path):
 
 @pytest.mark.slow
 def test_a_wrong_closure_that_a_known_scan_exposes_is_undone_by_revival():
-    """Varied blocks (every scan its own), u = 0.2, three forced closures, all kept by the
-    back end. The second and third are each followed within two arrivals by a known move
-    whose scan fails: the lone hypothesis holding them is flagged, and the one the force
-    replaced, revived from the pool and replayed through the forced move unforced, takes
-    over. The first one sits where the robot does not drive its node's older edges again: it
-    is undone 189 arrivals later, when an arrival that MLDA matched to nothing passes the scan
-    test against a mapped node outside its candidates (``Association.recognized``; before
-    that check, by a topology contradiction after 317). Pinned: a change of any decision
-    shows in the counts."""
+    """Varied blocks (every scan its own), u = 0.2, three forced closures (steps 64, 74, 81),
+    all kept by the back end. Each is followed within four arrivals by a known move whose
+    scan fails: the first while another interpretation is alive beside the forced one (it is
+    dropped by its flag), the second and third in a lone hypothesis, whose flag sends the
+    tracker to its pool: the hypothesis the force replaced, revived and replayed through the
+    forced move unforced, takes over. (Two versions back the first was undone only 189
+    arrivals later, by ``Association.recognized``: no interpretation was alive beside it.)
+    Pinned: a change of any decision shows in the counts."""
     config = SLAMConfig().with_overrides(
         inject_false_closures=3, injection={"false_closures": 3, "min_gap": 3, "max_gap": 10}
     )
@@ -163,8 +162,8 @@ def test_a_wrong_closure_that_a_known_scan_exposes_is_undone_by_revival():
     r = run(world, uncertainty=0.2, seed=2, config=config, out=None, progress=False)
     s = r.summary["injected_false_closures"]
     assert (s["injected"], s["detected"], s["undone"], s["wrong_by_truth"]) == (3, 3, 3, 3)
-    assert s["detected_by"] == ["revival+scan+topology", "revival+scan", "revival+scan"]
-    assert s["arrivals_to_detect"] == [189, 2, 2]
-    assert r.summary["map_correct"] is True and r.summary["arrivals"] == 310
+    assert s["detected_by"] == ["scan", "revival+scan", "revival+scan"]
+    assert (s["steps"], s["arrivals_to_detect"]) == ([64, 74, 81], [4, 4, 2])
+    assert r.summary["map_correct"] is True and r.summary["arrivals"] == 327
     assert r.summary["associations"]["false_match"] == 0
-    assert r.summary["hypotheses"]["pruned"]["scan"] == 3
+    assert r.summary["hypotheses"]["pruned"]["scan"] == 6

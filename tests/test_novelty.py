@@ -63,10 +63,13 @@ def test_look_alike_rate_is_a_lower_bound(n):
     # None passed: the 90 % upper bound solves (1 - p)^n = 0.1; all passed: it is 1.
     assert model.look_alike_upper == pytest.approx(1.0 - 0.1 ** (1 / n), rel=1e-9)
     assert every.look_alike_upper == 1.0 and NewPlaceModel().look_alike_upper == 1.0
-    # Scans count as unique once (1 - p)^n = 0.1 puts p at most 3 %: n >= 76, and no pass.
+    # Scans count as unique once (1 - p)^n = 0.1 puts p at most 3 %: n >= 76 with no pass.
     assert model.unique == (n >= 76) and not every.unique
+    # One pass: unique from 129 tests on (the upper bound solves a beta quantile), so a
+    # rare accident among many tests does not make places look alike.
     model.record([True])
-    assert not model.unique
+    assert model.unique == (n + 1 >= 129)
+    assert model.unique == (model.look_alike_upper <= 0.03)
 
 
 def test_look_alike_rate_of_a_warehouse_like_sample():

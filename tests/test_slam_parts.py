@@ -245,6 +245,56 @@ def test_where_scans_are_unique_a_passing_scan_is_no_new_place():
     assert scores == {1: -5.0}
 
 
+@pytest.mark.parametrize(("tests", "doubted"), [(20, True), (75, True), (76, False), (300, False)])
+def test_until_scans_are_shown_unique_a_passing_scan_is_doubted(tests, doubted):
+    """No look-alike in ``tests`` tests against other places: until the upper bound of f
+    falls to 3 % (76 tests), the match earns -log of it beside "a new place"; from then on
+    the passing scan is the place."""
+    from hsslam.associate import Decision
+    from hsslam.associate.records import Hypothesis
+
+    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    parts.association.new_place.record([False] * tests)
+    h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
+    match = Hypothesis(1, Alignment(0.0, (0, 1, 2), 0.0), 1.0, 0.6, 1.0, -5.0)
+    out, log_new = parts.association.interpretations(h, Decision("match", None, scanned=(match,)))
+    scores = {i.node: i.log_likelihood for i in out}
+    if doubted:
+        f_up = 1.0 - 0.1 ** (1 / tests)
+        assert scores == {1: pytest.approx(-5.0 - math.log(f_up)), None: pytest.approx(log_new)}
+    else:
+        assert scores == {1: -5.0}
+
+
+@pytest.mark.parametrize(("tests", "unique"), [(100, False), (200, True)])
+def test_one_accidental_look_alike_among_many_tests_leaves_scans_unique(tests, unique):
+    """One pass in 200 tests: f's upper bound is 1.9 %, scans stay unique (the passing match
+    is certain; a rival whose scan failed is no interpretation). One in 100 (upper bound
+    3.8 %) makes places look alike: the match earns -log f beside "a new place", and the
+    failed rival stays, scored by the failure floor."""
+    from hsslam.associate import Decision
+    from hsslam.associate.records import Hypothesis
+
+    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    parts.association.new_place.record([True] + [False] * (tests - 1))
+    assert parts.association.new_place.unique == unique
+    f = parts.association.new_place.look_alike
+    assert f > 0.0
+    h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
+    match = Hypothesis(1, Alignment(0.0, (0, 1, 2), 0.0), 1.0, 0.6, 1.0, -5.0)
+    failed = Hypothesis(2, Alignment(0.0, (0, 1, 2), 0.0), 1.0, 0.6, 0.0, -5.0)
+    decision = Decision("match", None, scanned=(match,), scan_missed=(failed,))
+    out, log_new = parts.association.interpretations(h, decision)
+    scores = {i.node: i.log_likelihood for i in out}
+    if unique:
+        assert scores == {1: -5.0}
+    else:
+        gamma_s = parts.config.association.gamma_s
+        assert scores[1] == pytest.approx(-5.0 - math.log(f))
+        assert scores[2] == pytest.approx(-5.0 + math.log(gamma_s / (1 - f)))
+        assert scores[None] == pytest.approx(log_new)
+
+
 def test_doubting_unique_scans_keeps_the_new_place_at_the_upper_bound_of_f():
     """0 of 100 tests passed: f's 90 % upper bound solves (1 - f)^100 = 0.1, and the match
     earns -log of it (2.6 nats) beside "a new place"."""
@@ -444,6 +494,7 @@ class _Scripted:
         self.pruned: Counter[str] = Counter()
         self.forks = 0
         self.superseded = []
+        self.scans_unique = False
 
     def settle_far(self, look_alike):
         pass
@@ -501,25 +552,33 @@ class _Story:
         self.superseded = []
         self.last_contradiction = "scripted"
         self.move = 0
+        #: Moves from which scans count as shown unique.
+        self.unique_from: int | None = None
+        self.scans_unique = False
 
     def settle_far(self, look_alike):
         pass
 
     def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
         out = []
+        self.scans_unique = self.unique_from is not None and t.step >= self.unique_from
         for label, delta, *flag in self.script[(h.label, t.step)]:
             c = h.fork()
-            c.label, c.score, c.flag = label, h.score + delta, (flag or [None])[0]
+            c.label, c.score = label, h.score + delta
+            c.flag = None if not flag or flag[0] == "doubted" else flag[0]
+            c.doubted = c.doubted or flag == ["doubted"]
             out.append(c)
         if not out:
             self.pruned["topology"] += 1
         return out
 
 
-def _story(script, moves: int, **config) -> HypothesisTracker:
+def _story(script, moves: int, unique_from: int | None = None, **config) -> HypothesisTracker:
     first = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
     first.label = "root"
-    tracker = HypothesisTracker(SLAMConfig(**config), _Story(script), first)
+    story = _Story(script)
+    story.unique_from = unique_from
+    tracker = HypothesisTracker(SLAMConfig(**config), story, first)
     for k in range(moves):
         tracker.step(traversal(k, 0, obs(ANGLES_B, 0)), np.zeros(3), ODO_COV)
     return tracker
@@ -650,14 +709,14 @@ def test_the_pool_keeps_only_the_moves_a_replay_needs():
 
 
 def test_a_100_node_world_at_u_02_is_mapped_right():
-    """Seeds 0-5 all map this world right (443-457 arrivals); seed 0 is pinned so that a change
+    """Seeds 0-5 all map this world right (481-503 arrivals); seed 0 is pinned so that a change
     of any decision shows in the arrival count."""
     r = run(
         WorldSpec(size_m=2400, nodes=100, seed=0), uncertainty=0.2, seed=0, out=None, progress=False
     )
     s = r.summary
     assert s["success_rate"] == 1.0 and s["map_correct"] is True
-    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (106, 106, 443)
+    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (106, 106, 482)
     assert s["associations"] == {
         "correct": 173,
         "false_match": 0,
@@ -681,9 +740,9 @@ def test_an_identical_block_world_at_u_02_keeps_its_decisions():
     )
     s = r.summary
     assert s["success_rate"] == 1.0 and s["map_correct"] is True
-    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, 414)
+    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, 465)
     assert s["associations"]["correct"] == 108
-    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (440, 16)
+    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (356, 16)
 
 
 #: The shipped run's replay, ``(outcome, map_node)`` per arrival. Taken from the current code;
@@ -710,3 +769,69 @@ def test_the_shipped_replay_keeps_its_decisions(tmp_path):
     with open(tmp_path / "associations.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert [(r["outcome"], int(r["map_node"])) for r in rows] == SMALL_RUN_DECISIONS
+
+
+def test_when_scans_are_shown_unique_a_doubted_new_place_gives_way_to_the_match():
+    """Move 0: "a new place" (N, doubted: a match's scan passed while the look-alike rate was
+    in doubt) leads, the match M is 20 nats behind and pruned by the ratio. Move 1 shows scans
+    unique: N's line is settled (the place was the mapped one), M is revived and replayed."""
+    script = {
+        ("root", 0): [("N", 0.0, "doubted"), ("M", -20.0)],
+        ("N", 1): [("N1", 0.0)],
+        ("M", 1): [("M1", -1.0)],
+    }
+    tracker = _story(script, 2, unique_from=1)
+    assert [h.label for h in tracker.alive] == ["M1"]
+    assert tracker.stats().revivals == 1 and not tracker._pool
+    # Not yet shown unique: N1 leads, M waits in the pool.
+    tracker = _story(script, 2)
+    assert [h.label for h in tracker.alive] == ["N1"]
+    assert [g.hypothesis.label for g in tracker._pool] == ["M"]
+
+
+def test_when_scans_are_shown_unique_doubted_graves_leave_the_pool_and_live_ones_go():
+    """The match M leads and the doubted new place N waits in the pool: the pool forgets N
+    when scans are shown unique. A doubted live one (D) is dropped beside an undoubted one."""
+    script = {
+        ("root", 0): [("M", 0.0), ("N", -20.0, "doubted"), ("D", -1.0, "doubted")],
+        ("M", 1): [("M1", 0.0)],
+        ("D", 1): [("D1", 0.0)],
+    }
+    tracker = _story(script, 2, unique_from=1)
+    assert [h.label for h in tracker.alive] == ["M1"]
+    assert not tracker._pool and tracker.stats().pruned["scan"] == 1
+
+
+def test_before_any_test_against_other_places_a_known_moves_scan_is_no_evidence():
+    """With no test yet, f's upper bound is 1 (every place may pass): a known move's scan
+    scores 0 whether it passes or fails (a failure's ratio log(gamma_s / (1 - f)) has no
+    meaning there)."""
+    from hsslam.associate import NodeSignature
+
+    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
+    assert parts.association.new_place.look_alike_upper == 1.0
+    arrival = obs(ANGLES_B, 0)
+    other = Scan(np.full(16, 8.0), -math.pi, 2 * math.pi / 16, 10.0)
+    unlike = NodeSignature(np.array(ANGLES_B), "meet", other)
+    assert parts.association.known_scan(arrival, h.signatures[1], 0.0) == 0.0
+    assert parts.association.known_scan(arrival, unlike, 0.0) == 0.0
+
+
+def test_an_unmatched_arrival_is_recognized_by_a_mapped_node_of_its_kind_whose_scan_passes():
+    """``Association.recognized``: MLDA matched nothing, yet the scan passes against a mapped
+    node of the arrival's degree and type (one MLDA did not test). A scan unlike every mapped
+    one, a degree no mapped node has, or an arrival MLDA did match are not recognitions."""
+    from hsslam.associate import Decision
+    from hsslam.associate.records import Hypothesis
+
+    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
+    assoc = parts.association
+    assert assoc.recognized(h, obs(ANGLES_B, 0), Decision("new", None))
+    far = Scan(np.full(16, 9.0), -math.pi, 2 * math.pi / 16, 10.0)
+    unlike = Observation(3, "meet", np.array(ANGLES_B), 0, far)
+    assert not assoc.recognized(h, unlike, Decision("new", None))
+    assert not assoc.recognized(h, obs(ANGLES_C, 0), Decision("new", None))
+    match = Hypothesis(1, Alignment(0.0, (0, 1, 2), 0.0), 1.0, 0.6, 1.0, -5.0)
+    assert not assoc.recognized(h, obs(ANGLES_B, 0), Decision("match", None, passing=(match,)))

@@ -50,8 +50,10 @@ FAR_D2 = 100.0
 
 #: The upper bound of the look-alike rate ``f`` below which scans count as unique
 #: (:attr:`NewPlaceModel.unique`): 76 scan tests against certainly different places without
-#: a pass. A world whose places look alike at ``f`` 0.07 (the least measured on the
-#: identical-block world, 0.07-0.15) shows no pass in 76 tests with probability 0.4 %.
+#: a pass, 129 with one, 176 with two. A world whose places look alike at ``f`` 0.07 (the
+#: least measured on the identical-block world, 0.07-0.15) shows no pass in 76 tests with
+#: probability 0.4 %; the varied-block world, where a pass is a rare accident (0 or 1 in
+#: 1,000 tests a run), stays unique through it.
 UNIQUE_SCANS = 0.03
 
 
@@ -76,9 +78,9 @@ class NewPlaceModel:
 
     @property
     def active(self) -> bool:
-        """:attr:`ready` and some such test has passed (else ``f`` is 0 and the test can
-        reject nothing, so there is nothing to compute)."""
-        return self.ready and self.passes > 0
+        """:attr:`ready`, some such test has passed and scans are not shown :attr:`unique`
+        (else the test can reject nothing, so there is nothing to compute)."""
+        return self.ready and self.passes > 0 and not self.unique
 
     @property
     def look_alike(self) -> float:
@@ -91,11 +93,19 @@ class NewPlaceModel:
 
     @property
     def unique(self) -> bool:
-        """Whether scans are shown to be unique: no test against certainly different places
-        has passed, in enough of them that the upper bound of ``f`` is at most
-        :data:`UNIQUE_SCANS` (76 tests). Then a scan that passes against a mapped node is
-        that node (see :meth:`hsslam.slam.stepper.HypothesisStepper.advance`)."""
-        return self.passes == 0 and self.look_alike_upper <= UNIQUE_SCANS
+        """Whether scans are shown to be unique: so few tests against certainly different
+        places have passed, in so many, that the upper bound of ``f`` is at most
+        :data:`UNIQUE_SCANS` (no pass in 76 tests, one in 129, ...). Then a scan that passes
+        against a mapped node is that node (see
+        :meth:`hsslam.slam.stepper.HypothesisStepper.advance` and
+        :meth:`hsslam.slam.association.Association.interpretations`).
+
+        Why a bound and not "no pass at all". One accidental pass in a thousand (the varied
+        world, u = 0.2, sweep seed index 0: a pass at the 1,010th test) made ``f``'s lower
+        bound 1e-4 and the world one whose places look alike: every match from then on kept
+        "a new place" and its failed-scan rivals beside it (the run forked 103 times, seed
+        index 1 1,073, and took 2-7 times as long), for a rate that says scans are unique."""
+        return self.look_alike_upper <= UNIQUE_SCANS
 
     @property
     def look_alike_upper(self) -> float:

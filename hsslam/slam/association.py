@@ -272,7 +272,7 @@ class Association:
         """
         cfg = self.cfg
         f = self._look_alike() if cfg.scan_test else 0.0
-        if f <= 0.0:
+        if f <= 0.0 or f >= 1.0:  # (1: before any test, every place may pass: no evidence)
             return 0.0
         p = self._scan_p(obs, signature, heading)
         score = -math.log(f)
@@ -343,7 +343,7 @@ class Association:
         638, failed). Without it nothing checked them: a known move's gate passes (p 0.1-0.6
         there) and a lone hypothesis is not scored."""
         cfg = self.cfg
-        if not cfg.scan_test or self._look_alike() > 0.0:
+        if not cfg.scan_test or self._shown_alike() > 0.0:
             return False
         return self._scan_p(obs, signature, heading) <= cfg.gamma_s
 
@@ -365,12 +365,41 @@ class Association:
         return p
 
     def _look_alike(self) -> float:
-        """``f`` as matches and known moves are scored: the look-alike rate's lower bound, or
-        while it is 0 and ``doubt_unique_scans`` is on, its upper bound."""
-        f = self.new_place.look_alike
-        if f <= 0.0 and self.cfg.doubt_unique_scans:
-            return self.new_place.look_alike_upper
-        return f
+        """``f`` as matches and known moves are scored: 0 where scans are shown unique
+        (:attr:`~hsslam.associate.novelty.NewPlaceModel.unique`), the look-alike rate's
+        lower bound where a look-alike has been seen, and its upper bound while neither is
+        shown (with ``doubt_unique_scans`` the last two also where scans are shown unique).
+
+        Why the upper bound before either is shown. Taking ``f`` as 0 until a look-alike is
+        seen made the first passing scan a certain match, however few tests stood behind
+        that certainty: identical blocks, sparse layout, u = 0.2, sweep seed index 0 took a
+        look-alike for a revisit at traversal 47 after 3 tests against other places (none
+        passed; the upper bound was 0.54), kept it alone, and ended at the map-growth limit.
+        Doubted, "a new place" stays an interpretation beside such a match until the tests
+        show one way or the other."""
+        new_place = self.new_place
+        if new_place.unique and not self.cfg.doubt_unique_scans:
+            return 0.0
+        f = new_place.look_alike
+        return f if f > 0.0 else new_place.look_alike_upper
+
+    @property
+    def doubting(self) -> bool:
+        """Whether a passing scan is in doubt only for want of tests (neither a look-alike
+        seen nor scans shown unique; not with ``doubt_unique_scans``, which doubts for
+        good): see :attr:`MapHypothesis.doubted`."""
+        new_place = self.new_place
+        return (
+            self.cfg.scan_test
+            and not self.cfg.doubt_unique_scans
+            and not new_place.unique
+            and new_place.look_alike <= 0.0
+        )
+
+    def _shown_alike(self) -> float:
+        """``f``'s lower bound where places are shown to look alike, else 0 (scans unique,
+        or no look-alike seen yet): what makes a failed scan evidence rather than a veto."""
+        return 0.0 if self.new_place.unique else self.new_place.look_alike
 
     def _near_misses(self, decision: Decision) -> list[Interpretation]:
         """Matches that passed the odometry and narrowly failed the scan test
@@ -384,7 +413,7 @@ class Association:
         match at d2 = 3.0 with p_scan = 7.6e-4). Where scans tell places apart (``f = 0``)
         nothing changes."""
         cfg = self.cfg
-        f = self.new_place.look_alike
+        f = self._shown_alike()
         if f <= 0.0 or (cfg.scan_near_miss >= 1.0 and not cfg.scan_failure_floor):
             return []
         if cfg.scan_failure_floor:

@@ -64,6 +64,11 @@ class MapHypothesis:
     #: Steps of the injected false closures this interpretation holds
     #: (:mod:`hsslam.slam.injection`; empty without injection).
     injected: frozenset[int] = frozenset()
+    #: Whether this interpretation took "a new place" beside a match whose scan passed while
+    #: the look-alike rate was in doubt (neither a look-alike seen nor scans shown unique):
+    #: once scans are shown unique, such a place was the mapped one, and the tracker drops
+    #: it (:meth:`hsslam.slam.tracker.HypothesisTracker.step`).
+    doubted: bool = False
 
     @classmethod
     def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
@@ -88,6 +93,7 @@ class MapHypothesis:
             flag=self.flag,
             last_decision=self.last_decision,
             injected=self.injected,
+            doubted=self.doubted,
         )
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:

@@ -106,6 +106,12 @@ class HypothesisStepper:
         #: :meth:`settle_far` when they contradicted it.
         self.pending_far: tuple[bool, ...] = ()
 
+    @property
+    def scans_unique(self) -> bool:
+        """Whether scans are shown to be unique so far
+        (:attr:`~hsslam.associate.novelty.NewPlaceModel.unique`)."""
+        return self.association.new_place.unique
+
     def advance(
         self,
         h: MapHypothesis,
@@ -386,6 +392,7 @@ class HypothesisStepper:
             child = h.fork()
             if node is None:
                 self._new_node(child, m, decision, "new", hang, length, link)
+                self._mark_doubt(child, decision)
             else:
                 arrival = Arrival(t.step, True, "match", -1, dict(decision.counts))
                 closed = self._close(
@@ -497,6 +504,8 @@ class HypothesisStepper:
             matched = self._settle(h, m, decision, match, "match" if match else "new")
             # (log lambda of the map before the arrival: a rejected closure's new node.)
             h.score += kept[0].log_likelihood if matched else log_place
+            if match is None:
+                self._mark_doubt(h, decision)
             return [h]
         children = [c for i in kept if (c := self._child(h, m, decision, i)) is not None]
         if not children:
@@ -517,6 +526,7 @@ class HypothesisStepper:
         child.score += interpretation.log_likelihood
         if interpretation.node is None:
             self._settle(child, m, decision, None, "new")
+            self._mark_doubt(child, decision)
             return child
         match = (interpretation.node, interpretation.alignment)
         arrival = Arrival(m.t.step, True, "match", -1, dict(decision.counts))
@@ -526,6 +536,13 @@ class HypothesisStepper:
         if genus(child.belief) > 0:
             child.flag = "planarity"
         return child
+
+    def _mark_doubt(self, h: MapHypothesis, decision: Decision) -> None:
+        """``h`` took this arrival for a new place: mark it
+        :attr:`~MapHypothesis.doubted` when a match's scan passed and only the want of tests
+        made that match doubtful."""
+        if decision.scanned and self.association.doubting:
+            h.doubted = True
 
 
 def straightest_way(slot_angles: np.ndarray, entry: int) -> int | None:

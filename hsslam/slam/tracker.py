@@ -102,6 +102,7 @@ class HypothesisTracker:
         self._moves: list[_Move] = []  # the moves since the oldest grave's
         self._first_move = 0  # index of self._moves[0]
         self._offset = 0.0  # the scores taken out by commits
+        self._unique = False  # whether scans were shown unique after the previous step
         #: The hypotheses the latest step dropped, each with why (a reason of
         #: :data:`PRUNE_REASONS`; a closure rejected in a fork made for it drops no
         #: hypothesis that lived).
@@ -143,6 +144,7 @@ class HypothesisTracker:
                 merged = sorted(kept + revived, key=lambda c: -c[0].score)
                 kept, born = self._prune(merged, bury=move), len(merged)
         self.stepper.settle_far(kept[0][0].flag is not None)
+        kept = self._settle_doubt(kept, move)
         if kept[0][1] != 0:
             kept[0][0].strategy.reset()
         self.alive = [h for h, _ in kept]
@@ -193,6 +195,47 @@ class HypothesisTracker:
             return [], 0
         children.sort(key=lambda c: -c[0].score)
         return self._prune(children, bury=bury), len(children)
+
+    def _settle_doubt(
+        self, kept: list[tuple[MapHypothesis, int]], move: int
+    ) -> list[tuple[MapHypothesis, int]]:
+        """When this step showed scans to be unique, the interpretations that took a new
+        place beside a passing scan only because that was not shown yet
+        (:attr:`~hsslam.slam.hypothesis.MapHypothesis.doubted`) are settled: the place was
+        the mapped one. They leave the pool, and the live set when an undoubted one is
+        alive; when none is, the pool's undoubted ones are revived as after a
+        contradiction (and if none survives, the doubted ones stay, unmarked).
+
+        Why. The doubted alternatives of the first arrivals are pruned by the ratio within
+        a few steps and wait in the pool; a later revival (a flag) replayed each of them
+        through every move since (varied world, u = 0.2, sweep seed index 5: eight graves
+        from moves 77-134 replayed at move 979, 54 s of a 69 s run) for interpretations the
+        look-alike rate has since ruled out."""
+        unique = self.stepper.scans_unique
+        turned, self._unique = unique and not self._unique, unique
+        if not turned:
+            return kept
+        if self._keep_pool and any(g.hypothesis.doubted for g in self._pool):
+            graves = [g for g in self._pool if not g.hypothesis.doubted]
+            self._pool.clear()
+            self._pool.extend(graves)
+        if not any(h.doubted for h, _ in kept):
+            return kept
+        clean = [c for c in kept if not c[0].doubted]
+        if not clean:
+            revived = self._revive(move)
+            if revived:
+                self.revived = True
+                self.revivals += 1
+                return revived
+            for h, _ in kept:
+                h.doubted = False
+            return kept
+        for h, _ in kept:
+            if h.doubted:
+                self.stepper.pruned["scan"] += 1
+                self.dropped.append((h, "scan"))
+        return clean
 
     def _revive(self, move: int, *, clean: bool = False) -> list[tuple[MapHypothesis, int]]:
         """Pruned hypotheses replayed up to ``move`` (inclusive), latest pruned first; empty
