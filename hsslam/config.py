@@ -234,8 +234,8 @@ class AssociationConfig(_Section):
         place beside a passing scan are dropped (the place was the mapped one). True: doubt
         also after scans are shown unique, as long as no look-alike has been seen (the
         earlier rule for u = 0.3 on identical blocks; the varied 100-node world at u = 0.2
-        forks 297 times and drives 711 arrivals with it, where doubting until shown unique
-        drives 502). False: the default.
+        forks 297 times and drives 711 arrivals with it (an earlier version), where doubting
+        until shown unique forks 113 times and drives 482). False: the default.
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
