@@ -575,6 +575,23 @@ def test_sweep_figures(serial_sweep, tmp_path):
             assert "<svg" in p.read_text()[:500]
 
 
+def test_the_travel_figure_says_so_when_no_run_closed_the_map(serial_sweep, tmp_path):
+    """Every run stopped (a sweep of faults the SLAM does not cope with): the box plot has
+    nothing to show, and says so instead of warning about an empty legend."""
+    import dataclasses
+    import warnings
+
+    from hsslam.plot.sweep import plot_travel
+
+    result, _ = serial_sweep
+    stopped = [dataclasses.replace(r, status="diverged: scripted") for r in result.records]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paths = plot_travel(stopped, tmp_path / "travel")
+    assert {p.suffix for p in paths} == {".png", ".svg"}
+    assert "no run closed the map" in next(p for p in paths if p.suffix == ".svg").read_text()
+
+
 def test_associators_and_kernels_are_config_overrides():
     assert parse_associators(None, None) == ({},)
     assert parse_associators("mlda,robust", "gnc,pcm") == (

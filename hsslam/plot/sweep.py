@@ -189,7 +189,10 @@ def plot_travel(records: Records, path: str | Path, *, dpi: int = 150) -> list[P
     ax.set_xlabel("odometry uncertainty u (%)")
     ax.set_ylabel("travel length (km)")
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(loc="best", fontsize=8)
+    if groups:
+        ax.legend(loc="best", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no run closed the map", transform=ax.transAxes, ha="center")
     dropped = len(everything) - len(rows)
     note = f"; {dropped} stopped run{'s' if dropped != 1 else ''} left out" if dropped else ""
     ax.set_title(f"Distance driven to close the map ({_seeds_note(everything)}{note})", fontsize=10)
