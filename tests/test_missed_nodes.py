@@ -142,3 +142,31 @@ def test_the_stated_clutter_reaches_every_scan_test_the_slam_makes():
         assert slam.hypotheses.stepper.association.scan_outliers == clutter_outliers(c)
     with pytest.raises(Exception, match="scan_clutter"):
         SLAMConfig.from_dict({"association": {"scan_clutter": 0.3}})
+
+
+def test_an_edge_hung_from_a_slot_does_not_end_in_that_slot():
+    """The "passed" interpretation of a missed node hangs the arrival's edge from the passed
+    node's way on; MLDA's candidates leave out only the departure's own slot, so a match
+    entering the hang's node through the hang's slot can come up (the combined faults at
+    u = 0.2, sweep seed index 3: ``belief: cannot link slot 2 of node 142 to itself``). It is
+    no interpretation: the new place and the other match are kept."""
+    from hsslam.associate import Alignment, Decision
+    from hsslam.slam.association import Interpretation
+    from hsslam.slam.stepper import _Move
+    from tests.test_slam_parts import ANGLES_B, ODO_COV, Parts, obs, traversal
+
+    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
+    hang = (1, 1)  # node 1's slot 1, unexplored
+    same_slot = Interpretation(1, Alignment(0.0, (1, 2, 0), 0.0), -1.0)  # enters node 1 by 1
+    other = Interpretation(1, Alignment(0.0, (2, 0, 1), 0.0), -2.0)  # node 1 by its slot 2
+    new = Interpretation(None, None, -3.0)
+    parts.association.decide = lambda *a, **k: Decision("match", None)
+    parts.association.interpretations = lambda *a, **k: ([same_slot, other, new], -3.0)
+    t = traversal(0, 0, obs(ANGLES_B, 0))
+    m = _Move(t, h.visit, 0, np.array([10.0, 0.0, 0.0]), ODO_COV)  # (at node 1)
+    kids = parts.stepper._explore_from(h, m, hang, 10.0)
+    assert sorted((k.arrivals[-1].outcome, k.arrivals[-1].map_node) for k in kids) == [
+        ("match", 1),
+        ("new", 3),
+    ]

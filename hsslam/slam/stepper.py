@@ -378,7 +378,9 @@ class HypothesisStepper:
         for i in interpretations:
             node, alignment = i.node, i.alignment
             entry = index if node is None else alignment.entry_slot(index)
-            if node is not None and h.belief.is_explored(node, entry):
+            if node is not None and (h.belief.is_explored(node, entry) or (node, entry) == hang):
+                # (The edge hangs from that very slot: an edge cannot end where it starts.
+                # MLDA's candidates leave out only the departure's slot, not the hang's.)
                 continue
             link = None
             if tail is not None:
