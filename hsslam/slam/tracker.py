@@ -32,6 +32,11 @@ the pool's scores are kept against.
 
 A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
 the pool as it was before that move, so that a revival replays the move unforced.
+
+Doubt. While the look-alike rate is in doubt (the first arrivals), a passing scan keeps "a new
+place" beside the match, and the hypotheses that take it are marked ``doubted``; at the step
+that shows scans unique they are settled as wrong (:meth:`HypothesisTracker._settle_doubt`):
+dropped from the pool, and from the live set beside an undoubted one.
 """
 
 from __future__ import annotations
