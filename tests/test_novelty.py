@@ -282,3 +282,19 @@ def test_vacancy_where_a_mapped_node_stands_is_the_floor():
     # Node 1 stands there (the floor); node 2, 10 m on, is inside the Gaussian window's
     # tail: exp(-10^2 / (2 * 12.5)).
     assert got == pytest.approx(math.log(MIN_VACANCY) + math.log(1 - math.exp(-4.0)), abs=1e-4)
+
+
+def test_the_look_alike_rate_is_in_doubt_until_one_way_is_shown():
+    """No test yet, or a few without a pass: in doubt (shown_alike 0). 76 without a pass:
+    unique (shown_alike 0, no longer in doubt). A pass among few tests: places look alike
+    (shown_alike the lower bound)."""
+    model = NewPlaceModel()
+    assert model.in_doubt and model.shown_alike == 0.0
+    model.record([False] * 75)
+    assert model.in_doubt and model.shown_alike == 0.0
+    model.record([False])
+    assert model.unique and not model.in_doubt and model.shown_alike == 0.0
+    alike = NewPlaceModel()
+    alike.record([True] + [False] * 9)
+    assert not alike.in_doubt and not alike.unique
+    assert alike.shown_alike == alike.look_alike > 0.0

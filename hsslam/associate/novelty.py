@@ -108,6 +108,21 @@ class NewPlaceModel:
         return self.look_alike_upper <= UNIQUE_SCANS
 
     @property
+    def in_doubt(self) -> bool:
+        """Neither shown: no look-alike seen (``f``'s lower bound 0) and scans not shown
+        :attr:`unique`; the first arrivals, while too few tests stand behind either. Once
+        either is shown it stays so (more tests without a pass only lower the upper bound;
+        a pass makes the lower bound positive)."""
+        return self.passes == 0 and not self.unique
+
+    @property
+    def shown_alike(self) -> float:
+        """``f``'s lower bound where places are shown to look alike, else 0 (scans shown
+        unique, or no look-alike seen yet): what makes a failed scan evidence rather than a
+        veto."""
+        return 0.0 if self.unique else self.look_alike
+
+    @property
     def look_alike_upper(self) -> float:
         """The one-sided 90 % Clopper-Pearson *upper* bound of ``f`` (1 before any test):
         how common look-alikes may still be, given the tests so far."""

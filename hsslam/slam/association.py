@@ -343,7 +343,7 @@ class Association:
         638, failed). Without it nothing checked them: a known move's gate passes (p 0.1-0.6
         there) and a lone hypothesis is not scored."""
         cfg = self.cfg
-        if not cfg.scan_test or self._shown_alike() > 0.0:
+        if not cfg.scan_test or self.new_place.shown_alike > 0.0:
             return False
         return self._scan_p(obs, signature, heading) <= cfg.gamma_s
 
@@ -385,21 +385,10 @@ class Association:
 
     @property
     def doubting(self) -> bool:
-        """Whether a passing scan is in doubt only for want of tests (neither a look-alike
-        seen nor scans shown unique; not with ``doubt_unique_scans``, which doubts for
-        good): see :attr:`MapHypothesis.doubted`."""
-        new_place = self.new_place
-        return (
-            self.cfg.scan_test
-            and not self.cfg.doubt_unique_scans
-            and not new_place.unique
-            and new_place.look_alike <= 0.0
-        )
-
-    def _shown_alike(self) -> float:
-        """``f``'s lower bound where places are shown to look alike, else 0 (scans unique,
-        or no look-alike seen yet): what makes a failed scan evidence rather than a veto."""
-        return 0.0 if self.new_place.unique else self.new_place.look_alike
+        """Whether a passing scan is in doubt only for want of tests
+        (:attr:`~hsslam.associate.novelty.NewPlaceModel.in_doubt`; not with
+        ``doubt_unique_scans``, which doubts for good): see :attr:`MapHypothesis.doubted`."""
+        return self.cfg.scan_test and not self.cfg.doubt_unique_scans and self.new_place.in_doubt
 
     def _near_misses(self, decision: Decision) -> list[Interpretation]:
         """Matches that passed the odometry and narrowly failed the scan test
@@ -413,7 +402,7 @@ class Association:
         match at d2 = 3.0 with p_scan = 7.6e-4). Where scans tell places apart (``f = 0``)
         nothing changes."""
         cfg = self.cfg
-        f = self._shown_alike()
+        f = self.new_place.shown_alike
         if f <= 0.0 or (cfg.scan_near_miss >= 1.0 and not cfg.scan_failure_floor):
             return []
         if cfg.scan_failure_floor:

@@ -180,7 +180,7 @@ class HypothesisStepper:
         scan test to pass (at 25 arrivals there, the forced node itself at d2 = 115.6) is the
         evidence. The hypothesis is flagged ``scan``; the tracker asks its pool, and records
         the tests into the look-alike rate only when nothing better explains them."""
-        if not (self.config.association.multi_hypothesis and self.association.new_place.unique):
+        if not (self.config.association.multi_hypothesis and self.scans_unique):
             return None
         if any(decision.far_scan):
             return decision.far_scan
