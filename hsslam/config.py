@@ -236,6 +236,14 @@ class AssociationConfig(_Section):
         earlier rule for u = 0.3 on identical blocks; the varied 100-node world at u = 0.2
         forks 297 times and drives 711 arrivals with it (an earlier version), where doubting
         until shown unique forks 113 times and drives 482). False: the default.
+    repeat_credit
+        Multi-hypothesis, where places look alike: a new place whose scan passes the test
+        against the neighbour of the mapped node its previous place looked like (the world
+        repeating around a look-alike) earns the credit of
+        :class:`~hsslam.associate.novelty.RepeatModel`, learned from places certainly
+        different, so that a map that took a copy of a block for the block does not gain
+        ``-log f`` with each known move over the true one mapping the copy. False: a new
+        place's scan earns nothing (the earlier rule).
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
@@ -295,6 +303,7 @@ class AssociationConfig(_Section):
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = True
     doubt_unique_scans: bool = False
+    repeat_credit: bool = True
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
     # false says plainly.

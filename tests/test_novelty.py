@@ -15,7 +15,9 @@ from hsslam.associate.novelty import (
     FAR_D2,
     UNIFORM_WEIGHT,
     EdgePrior,
+    REPEAT_MIN_TESTS,
     NewPlaceModel,
+    RepeatModel,
     edge_frame,
     place_density,
 )
@@ -134,7 +136,10 @@ def test_far_hypotheses_are_scan_tested_and_reported():
     both = [Candidate(6, sig), Candidate(7, sig)]
     d = mlda(obs, both, odo, far_scan_tests=5, **kw)
     assert d.kind == "match" and d.far_scan == (True,)
+    (alike,) = d.far_alike  # the passing far test, with its alignment, for the repeat rate
+    assert alike.node == 7 and alike.d2 > FAR_D2 and len(alike.alignment.slot_of) == 4
     assert mlda(obs, both, odo, **kw).far_scan == ()
+    assert mlda(obs, both, odo, **kw).far_alike == ()
     assert mlda(obs, both, odo, far_scan_tests=3, use_scan=False, **kw).far_scan == ()
 
 
@@ -298,3 +303,37 @@ def test_the_look_alike_rate_is_in_doubt_until_one_way_is_shown():
     alike.record([True] + [False] * 9)
     assert not alike.in_doubt and not alike.unique
     assert alike.shown_alike == alike.look_alike > 0.0
+
+
+# --- the repeat rate: the world repeating around a look-alike -------------------------------
+
+
+def test_repeat_rate_is_a_lower_bound_once_enough_tests():
+    """0 before REPEAT_MIN_TESTS tests and without a pass; then the one-sided 90 %
+    Clopper-Pearson lower bound (all of n passed: 0.1 ** (1 / n))."""
+    model = RepeatModel()
+    for _ in range(REPEAT_MIN_TESTS - 1):
+        model.record(True)
+    assert model.rate == 0.0 and model.credit(0.1) == 0.0
+    model.record(True)
+    assert model.rate == pytest.approx(0.1 ** (1 / REPEAT_MIN_TESTS), rel=1e-9)
+    model.record(False)
+    assert model.rate == pytest.approx(beta.ppf(0.1, 5, 2), rel=1e-9)
+    never = RepeatModel()
+    for _ in range(50):
+        never.record(False)
+    assert never.rate == 0.0 and never.credit(0.05) == 0.0
+
+
+@given(
+    passes=st.integers(1, 200), fails=st.integers(0, 200), f=st.floats(1e-4, 0.999)
+)
+def test_repeat_credit_lies_between_nothing_and_a_match(passes, fails, f):
+    """``log((1 - rho) + rho / f)``: 0 at rho 0, ``-log f`` (a match's scan term) at rho 1,
+    and in between for any rho; nothing for f outside (0, 1)."""
+    model = RepeatModel(tests=passes + fails, passes=passes)
+    rho = model.rate
+    credit = model.credit(f)
+    assert credit == pytest.approx(math.log((1 - rho) + rho / f), rel=1e-9, abs=1e-12)
+    assert -1e-12 <= credit <= -math.log(f) + 1e-12
+    assert model.credit(0.0) == 0.0 and model.credit(1.0) == 0.0

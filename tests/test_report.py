@@ -37,7 +37,10 @@ REPLAY_KEYS = [
 NESTED_KEYS = {
     "associations": ["correct", "false_match", "missed_match", "ambiguous"],
     "step_time_ms": ["median", "p95"],
-    "new_place_test": ["far_scan_tests", "far_scan_passes", "look_alike", "rejections"],
+    "new_place_test": [
+        "far_scan_tests", "far_scan_passes", "look_alike", "rejections", "repeat_tests",
+        "repeat_passes", "repeat_rate",
+    ],
     "hypotheses": ["max_alive", "forks", "commits", "pruned", "revivals"],
     "calibration": ["dropped_round_trips", "failed_calibrations", "reasons", "drops"],
     "odometry_model": ["E_d", "E_b", "k_r", "k_l"],

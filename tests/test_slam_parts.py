@@ -17,6 +17,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from scipy.stats import beta
 
 from hsslam.associate import Alignment
 from hsslam.associate.novelty import NewPlaceModel
@@ -170,6 +171,65 @@ def test_a_self_loop_closure_adds_no_factor_and_links_the_loop():
     assert h.graph.num_factors == factors and len(h.factors) == ledger
     assert h.belief.neighbour(0, 1) == (0, 2) and h.belief.neighbour(0, 2) == (0, 1)
     assert h.arrivals[-1].map_node == 0 and h.visit.node == 0
+
+
+# --- Association: the world repeating around a look-alike ---------------------------------
+
+
+def _aliased(parts: Parts) -> MapHypothesis:
+    """Node 0 with slots 0 and 1 mapped (to nodes 1 and 2, entered through their slot 0) and
+    node 3, a new place of node 0's shape noted as looking like node 0, slot for slot."""
+    h = parts.hypothesis([(10.0, 0.0), (0.0, 10.0)])
+    node = parts.backend.create_node(h, obs(ANGLES_A, 0))
+    h.graph.add_node(node, 0, (500.0, 0.0, 0.0), TIGHT)
+    h.alias[node] = (0, (0, 1, 2))
+    return h
+
+
+def test_a_continuation_is_the_look_alikes_neighbour_through_the_counterpart_edge():
+    """Leaving node 3 by its slot 0 continues the look-alike through node 0's slot 0, to node
+    1: the arrival is aligned with node 1 through that edge's entry (slot 0) and scan-tested
+    there (the same scan passes, another fails); a slot whose counterpart is unexplored, a
+    node with no look-alike and an arrival of another degree continue nothing."""
+    parts = Parts(SLAMConfig(multi_hypothesis=True))
+    h = _aliased(parts)
+    c = parts.association.continuation(h, 3, 0, obs(ANGLES_B, 0))
+    assert (c.of, c.node, c.passed) == (0, 1, True)
+    assert c.alignment.entry_slot(0) == 0 and c.alignment.heading == pytest.approx(0.0, abs=1e-9)
+    other = Observation(
+        3, "meet", np.array(ANGLES_B), 0, Scan(np.full(16, 2.0), -math.pi, 2 * math.pi / 16, 10.0)
+    )
+    assert parts.association.continuation(h, 3, 0, other).passed is False
+    assert parts.association.continuation(h, 3, 2, obs(ANGLES_B, 0)) is None  # unexplored
+    assert parts.association.continuation(h, 0, 0, obs(ANGLES_B, 0)) is None  # no look-alike
+    assert parts.association.continuation(h, 3, 0, obs(ANGLES_C, 0)) is None  # degree 4
+
+
+def test_a_passing_continuation_earns_a_new_place_the_repeat_credit():
+    """With ``rho`` shown (20 of 20 chain tests) and ``f`` learned (30 of 100), a new place
+    that passes its continuation's scan scores ``log((1 - rho) + rho / f)`` more, a failed
+    continuation nothing; with ``repeat_credit`` off nothing either."""
+    from hsslam.associate import Decision
+    from hsslam.associate.novelty import RepeatModel
+    from hsslam.slam.association import Continuation
+
+    def new_place(chain, **config):
+        parts = Parts(SLAMConfig(multi_hypothesis=True, **config))
+        parts.association.new_place.record([True] * 30 + [False] * 70)
+        parts.association.repeat = RepeatModel(tests=20, passes=20)
+        h = _aliased(parts)
+        (out,), log_new = parts.association.interpretations(h, Decision("new", None), None, chain)
+        assert out.node is None and out.log_likelihood == log_new
+        return log_new, parts.association
+
+    align = Alignment(0.0, (0, 1, 2), 0.0)
+    base, assoc = new_place(None)
+    f, rho = assoc.new_place.look_alike, assoc.repeat.rate
+    assert rho == pytest.approx(0.1 ** (1 / 20)) and 0.2 < f < 0.3
+    passed, _ = new_place(Continuation(0, 1, align, True))
+    assert passed - base == pytest.approx(math.log((1 - rho) + rho / f), rel=1e-9)
+    assert new_place(Continuation(0, 1, align, False))[0] == base
+    assert new_place(Continuation(0, 1, align, True), repeat_credit=False)[0] == base
 
 
 # --- ArrivalFrontend: the arrival heading's variance ----------------------------------------
@@ -740,9 +800,13 @@ def test_an_identical_block_world_at_u_02_keeps_its_decisions():
     )
     s = r.summary
     assert s["success_rate"] == 1.0 and s["map_correct"] is True
-    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, 465)
+    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, 457)
     assert s["associations"]["correct"] == 108
-    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (356, 16)
+    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (438, 16)
+    # The world repeats around a look-alike: chain tests, 7 of 16 passed (RepeatModel).
+    place = s["new_place_test"]
+    assert (place["repeat_tests"], place["repeat_passes"]) == (16, 7)
+    assert place["repeat_rate"] == pytest.approx(beta.ppf(0.1, 7, 10), rel=1e-9)
 
 
 #: The shipped run's replay, ``(outcome, map_node)`` per arrival. Taken from the current code;

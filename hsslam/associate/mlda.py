@@ -228,6 +228,7 @@ def mlda(
     far_scan: list[bool] = []
     if use_scan and far_scan_tests > 0:
         far_scan = [scan_p(hyp, cand) > gamma_s for hyp, cand in far[:far_scan_tests]]
+    alike = tuple(hyp for (hyp, _), p in zip(far, far_scan, strict=False) if p)
     passing: list[Hypothesis] = []
     missed: list[Hypothesis] = []
     for hyp, cand in odo:
@@ -255,7 +256,9 @@ def mlda(
     }
     seen = tuple(far_scan)
     if not passing:
-        return Decision("new", None, (), counts, seen, scanned, tuple(tested_all), tuple(missed))
+        return Decision(
+            "new", None, (), counts, seen, scanned, tuple(tested_all), tuple(missed), alike
+        )
     if len(passing) == 1:
         return Decision(
             "match",
@@ -266,7 +269,16 @@ def mlda(
             scanned,
             tuple(tested_all),
             tuple(missed),
+            alike,
         )
     return Decision(
-        "ambiguous", None, tuple(passing), counts, seen, scanned, tuple(tested_all), tuple(missed)
+        "ambiguous",
+        None,
+        tuple(passing),
+        counts,
+        seen,
+        scanned,
+        tuple(tested_all),
+        tuple(missed),
+        alike,
     )

@@ -137,6 +137,69 @@ class NewPlaceModel:
         return math.log(density) + math.log(f) if f > 0.0 else -math.inf
 
 
+#: Chain tests (:class:`RepeatModel`) before the repeat rate is used: with fewer, a lower
+#: bound says little (5 passes of 5 bound the rate above 0.63).
+REPEAT_MIN_TESTS = 5
+
+
+@dataclass
+class RepeatModel:
+    """How often the world repeats around a look-alike: the probability ``rho`` that where a
+    place looks like another, the place reached from it through an edge looks like the
+    other's neighbour through the corresponding edge.
+
+    Why. A match's scan earns ``-log f`` against "a new place" (``f`` the look-alike rate),
+    on the premise that a new place passes a mapped node's test only by chance. Where blocks
+    are copies, that chance is not independent from place to place: once the robot stands
+    at a copy of a mapped crossing, the next crossing is the copy of that crossing's
+    neighbour and passes its test too. A hypothesis that took the copy for the mapped
+    crossing then drives the mapped node's edges as known moves, each earning ``-log f``,
+    where the true one maps new places that earn nothing: identical blocks, u = 0.2, sweep
+    seed index 1, the truth fell 9.7 nats behind in 18 arrivals after a look-alike 1.6 km
+    away was taken (``f`` = 0.065, 2.7 nats a known move) and was pruned; u = 0.3, seed
+    index 3, 18 nats in 7 arrivals after a match one block off. With ``rho``, a new place
+    whose scan passes the test against the look-alike's neighbour (a *continuation*,
+    :meth:`hsslam.slam.association.Association.continuation`) has probability ``(1 - rho)
+    f + rho`` of doing so, against about 1 for the same place: it earns :meth:`credit`,
+    ``log((1 - rho) + rho / f)``, on the scale where a match earns ``-log f``. Where the
+    world does not repeat (``rho`` 0) that is 0, as before; where it repeats exactly, the
+    new place and the known move earn the same, and the odometry decides.
+
+    Model. Counted like ``f``, from places certainly different: when a far scan test passes
+    (arrival ``A`` looks like node ``X``, odometry ``d2`` > :data:`FAR_D2`) and the robot
+    next leaves ``A`` through an edge whose counterpart at ``X`` is mapped (to ``X'``), the
+    next arrival is scan-tested against ``X'`` at the heading its entry fixes; ``rho`` is the
+    one-sided 90 % lower bound of the pass rate (0 before :data:`REPEAT_MIN_TESTS` tests):
+    credit only where repetition is shown.
+    """
+
+    min_tests: int = REPEAT_MIN_TESTS
+    tests: int = 0
+    passes: int = 0
+
+    def record(self, passed: bool) -> None:
+        """Add one chain test's outcome."""
+        self.tests += 1
+        self.passes += bool(passed)
+
+    @property
+    def rate(self) -> float:
+        """``rho``: the 90 % lower bound of the pass rate, 0 before ``min_tests`` tests or
+        without a pass."""
+        if self.tests < self.min_tests or self.passes == 0:
+            return 0.0
+        return _beta_ppf(0.1, self.passes, self.tests - self.passes + 1)
+
+    def credit(self, f: float) -> float:
+        """``log((1 - rho) + rho / f)``: what a continuation's passing scan earns a new place
+        on the scale where a match earns ``-log f`` (0 for ``f`` not in (0, 1) or ``rho``
+        0)."""
+        rho = self.rate
+        if rho <= 0.0 or not 0.0 < f < 1.0:
+            return 0.0
+        return math.log1p(rho * (1.0 / f - 1.0))
+
+
 @functools.lru_cache(maxsize=256)
 def _beta_ppf(q: float, a: int, b: int) -> float:
     """``scipy.stats.beta.ppf``, remembered: the bounds are read by every live hypothesis at
@@ -308,9 +371,11 @@ def _wrap(angle):
 __all__ = [
     "FAR_D2",
     "MIN_VACANCY",
+    "REPEAT_MIN_TESTS",
     "UNIFORM_WEIGHT",
     "EdgePrior",
     "NewPlaceModel",
+    "RepeatModel",
     "edge_frame",
     "log_vacancy",
     "place_density",

@@ -160,6 +160,13 @@ class Decision:
     tested
         Every hypothesis the odometry layer tested, in test order, with its ``d2`` and
         p-value (for analysis: how the gate separates the true candidate).
+    scan_missed
+        The hypotheses that passed the odometry layer and failed the scan test.
+    far_alike
+        The certainly different places whose scan test passed (those of ``far_scan`` that
+        are ``True``), with their alignments: where the world repeats, their neighbours are
+        asked whether they look like the arrival's (:mod:`hsslam.associate.novelty`,
+        ``RepeatModel``).
     """
 
     kind: Literal["new", "match", "ambiguous"]
@@ -170,3 +177,4 @@ class Decision:
     scanned: tuple[Hypothesis, ...] = ()
     tested: tuple[Hypothesis, ...] = ()
     scan_missed: tuple[Hypothesis, ...] = ()
+    far_alike: tuple[Hypothesis, ...] = ()

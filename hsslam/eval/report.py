@@ -203,6 +203,9 @@ class RunReport:
                 "far_scan_passes": r.new_place.far_scan_passes,
                 "look_alike": r.new_place.look_alike,
                 "rejections": r.new_place.rejections,
+                "repeat_tests": r.new_place.repeat_tests,
+                "repeat_passes": r.new_place.repeat_passes,
+                "repeat_rate": r.new_place.repeat_rate,
             },
             "hypotheses": {
                 "max_alive": r.hypotheses.max_alive,

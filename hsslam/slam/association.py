@@ -38,7 +38,13 @@ import numpy as np
 from hsslam.associate import Alignment, Candidate, Decision, NodeSignature, mlda
 from hsslam.associate.deterministic import deterministic_alignments
 from hsslam.associate.mlda import ScanCache
-from hsslam.associate.novelty import EdgePrior, NewPlaceModel, log_vacancy, place_density
+from hsslam.associate.novelty import (
+    EdgePrior,
+    NewPlaceModel,
+    RepeatModel,
+    log_vacancy,
+    place_density,
+)
 from hsslam.associate.odometry import GraphOdometryTest
 from hsslam.associate.scan import (
     SCAN_SIGMA_OFFSET,
@@ -68,6 +74,19 @@ class Interpretation:
     log_likelihood: float
 
 
+@dataclass(frozen=True)
+class Continuation:
+    """Where an arrival continues a look-alike: the robot left a node made as a new place
+    that looks like mapped node ``of`` (:attr:`MapHypothesis.alias`), through the edge whose
+    counterpart there leads to ``node``; ``alignment`` is the arrival's at ``node`` through
+    that edge's entry, ``passed`` whether its scan passes the test there."""
+
+    of: int
+    node: int
+    alignment: Alignment
+    passed: bool
+
+
 class Association:
     """MLDA over a hypothesis' candidates, and the rule for what passes."""
 
@@ -90,6 +109,8 @@ class Association:
         self.scan_outliers = clutter_outliers(self.cfg.scan_clutter)
         self.angle_tol = config.resolved_angle_tolerance(frontend.angle_sigma)
         self.new_place = new_place
+        #: How often the world repeats around a look-alike (``association.repeat_credit``).
+        self.repeat = RepeatModel()
         self._scans = ScanCache()
         # Each hypothesis' known edge lengths, place density and vacancy for the current
         # arrival (its map does not change between MLDA and the interpretations), keyed by
@@ -227,13 +248,19 @@ class Association:
 
     # --- multi-hypothesis rule --------------------------------------------------------------
     def interpretations(
-        self, h: MapHypothesis, decision: Decision, log_edge: float | None = None
+        self,
+        h: MapHypothesis,
+        decision: Decision,
+        log_edge: float | None = None,
+        chain: Continuation | None = None,
     ) -> tuple[list[Interpretation], float]:
         """Every interpretation within ``hypothesis_ratio`` of the likeliest, best first
         (matches in MLDA's order, then the new place), and the score of a new node: the
         edge prior's density ``log_edge`` of this traversal's odometry mixed with
         ``log lambda`` (:class:`~hsslam.associate.novelty.EdgePrior`; ``log lambda`` alone
-        without it, see :meth:`log_place`)."""
+        without it, see :meth:`log_place`), and, when the arrival is a passing
+        :class:`Continuation` (``chain``) of a look-alike, the repeat credit
+        (:meth:`~hsslam.associate.novelty.RepeatModel.credit`)."""
         matches = [
             Interpretation(m.node, m.alignment, _finite(m.log_likelihood)) for m in decision.scanned
         ]
@@ -242,8 +269,10 @@ class Association:
         vacancy = self._vacancies.get(id(h))
         if log_edge is not None and vacancy is not None and vacancy[0] is h:
             log_place += vacancy[1]
-        new = log_place
         f = self._look_alike() if self.cfg.scan_test else 1.0
+        if chain is not None and chain.passed and self.cfg.repeat_credit:
+            log_place += self.repeat.credit(f)
+        new = log_place
         if f > 0.0:
             bonus = -math.log(f)
             matches = [replace(i, log_likelihood=i.log_likelihood + bonus) for i in matches]
@@ -282,6 +311,39 @@ class Association:
             near = score + math.log(p / cfg.gamma_s) if p > 0.0 else -math.inf
             return max(near, _clear_failure(cfg.gamma_s, f))
         return score + math.log(max(p, cfg.scan_near_miss * cfg.gamma_s) / cfg.gamma_s)
+
+    def continuation(
+        self, h: MapHypothesis, node: int, depart_slot: int, obs: Observation
+    ) -> Continuation | None:
+        """Whether the arrival ``obs``, reached from ``node`` through its slot
+        ``depart_slot``, continues a look-alike: ``node`` looks like mapped node ``X``
+        (:attr:`MapHypothesis.alias`) and the counterpart of ``depart_slot`` at ``X`` is
+        explored, to ``X'``; then the arrival is scan-tested against ``X'`` at the heading
+        its entry slot fixes. ``None`` where ``node`` has no look-alike, the counterpart is
+        unexplored, the arrival cannot be ``X'`` (another degree or type), or the scan test
+        is off."""
+        alias = h.alias.get(node)
+        if alias is None or not self.cfg.scan_test:
+            return None
+        return self.counterpart(h, alias[0], alias[1][depart_slot], obs)
+
+    def counterpart(
+        self, h: MapHypothesis, of: int, slot: int, obs: Observation
+    ) -> Continuation | None:
+        """``obs`` scan-tested against the node at the other end of slot ``slot`` of mapped
+        node ``of`` in ``h`` (entered through that edge's slot there); ``None`` where the
+        slot is unexplored or the arrival cannot be that node."""
+        if of not in h.signatures:
+            return None
+        there = h.belief.neighbour(of, slot)
+        if there is None:
+            return None
+        other, entry = there
+        alignment = self.frontend.known_alignment(obs, h.signatures[other], entry)
+        if alignment is None:
+            return None
+        p = self._scan_p(obs, h.signatures[other], alignment.heading)
+        return Continuation(of, other, alignment, p > self.cfg.gamma_s)
 
     def recognized(self, h: MapHypothesis, obs: Observation, decision: Decision) -> bool:
         """Whether an arrival that MLDA matched to nothing passes the scan test against a
@@ -452,4 +514,4 @@ def _finite(value: float) -> float:
     return value if value == value else -math.inf
 
 
-__all__ = ["Association", "Interpretation"]
+__all__ = ["Association", "Continuation", "Interpretation"]

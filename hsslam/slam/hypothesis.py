@@ -69,6 +69,11 @@ class MapHypothesis:
     #: once scans are shown unique, such a place was the mapped one, and the tracker drops
     #: it (:meth:`hsslam.slam.tracker.HypothesisTracker.step`).
     doubted: bool = False
+    #: Map nodes made as new places that look like another mapped node: node -> (that node,
+    #: its slot for each of this node's slots). Where the world repeats, the place reached
+    #: from such a node may look like the other's neighbour (a continuation, scored by
+    #: :class:`~hsslam.associate.novelty.RepeatModel`).
+    alias: dict[int, tuple[int, tuple[int, ...]]] = field(default_factory=dict)
 
     @classmethod
     def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
@@ -94,6 +99,7 @@ class MapHypothesis:
             last_decision=self.last_decision,
             injected=self.injected,
             doubted=self.doubted,
+            alias=dict(self.alias),
         )
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:

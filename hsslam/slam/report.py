@@ -17,12 +17,17 @@ from hsslam.slam.tracker import HypothesisStats
 @dataclass(frozen=True)
 class NewPlaceStats:
     """Scan tests against certainly different places, their passes, the look-alike rate
-    ``f`` learned from them, and the hypotheses the new-place test removed."""
+    ``f`` learned from them, and the hypotheses the new-place test removed; and the repeat
+    rate's chain tests (:class:`~hsslam.associate.novelty.RepeatModel`), their passes and
+    the rate ``rho``."""
 
     far_scan_tests: int
     far_scan_passes: int
     look_alike: float
     rejections: int
+    repeat_tests: int = 0
+    repeat_passes: int = 0
+    repeat_rate: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ from hsslam.backend import GateResult
 from hsslam.config import SLAMConfig
 from hsslam.records import Arrival
 from hsslam.robot.records import Traversal
-from hsslam.slam.association import Association, Interpretation
+from hsslam.slam.association import Association, Continuation, Interpretation
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.injection import FalseClosureInjector
@@ -105,6 +105,10 @@ class HypothesisStepper:
         #: The best hypothesis' far scan tests of this move, held back for
         #: :meth:`settle_far` when they contradicted it.
         self.pending_far: tuple[bool, ...] = ()
+        #: Nodes of the best hypothesis that looked like a certainly different place: node
+        #: -> (that place's node, its slot for each of the node's slots, the slots tested),
+        #: for the repeat rate's tests (:meth:`_chain_tests`).
+        self._far_alias: dict[int, tuple[int, tuple[int, ...], set[int]]] = {}
 
     @property
     def scans_unique(self) -> bool:
@@ -129,6 +133,25 @@ class HypothesisStepper:
         scan tests against certainly different places teach the look-alike rate;
         ``log_edge``: the edge prior's density of the odometry (scores a new place);
         ``live``: the traversal as it comes (not a revived hypothesis' replay of it)."""
+        depart = (h.visit.node, h.visit.slot_of[t.slot])
+        out, decision = self._advance(h, t, odo, cov, several, record, log_edge, live)
+        if record:
+            self._chain_tests(h, t, out, decision, depart)
+        return out
+
+    def _advance(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        several: bool,
+        record: bool,
+        log_edge: float | None,
+        live: bool,
+    ) -> tuple[list[MapHypothesis], Decision | None]:
+        """:meth:`advance`, and MLDA's decision of an exploring arrival (None for a known
+        move)."""
         visit = h.visit
         depart_slot = visit.slot_of[t.slot]
         known = h.belief.neighbour(visit.node, depart_slot)
@@ -136,10 +159,10 @@ class HypothesisStepper:
             out = self._known(h, _Move(t, visit, depart_slot, odo, cov, log_edge), known, several)
             if self.robust is not None:
                 self.robust.known(h, t, odo, cov)
-            return out
+            return out, None
         if self.robust is not None:
             self.robust.explore(h, t, visit, depart_slot, odo, cov)
-            return [h]
+            return [h], None
         decision = self.association.decide(h, t, visit, depart_slot, odo, cov)
         held_back = self._scan_contradiction(h, t, decision)
         contradicted = held_back is not None
@@ -154,12 +177,12 @@ class HypothesisStepper:
             h.flag = "scan"
         forced = self._forced(h, move, decision) if live and self.injector else None
         if forced is not None:
-            return [forced]
+            return [forced], decision
         if self.config.association.multi_hypothesis:
-            return self._branch(h, move, decision)
+            return self._branch(h, move, decision), decision
         match, outcome = self.association.single(decision)
         self._settle(h, move, decision, match, outcome)
-        return [h]
+        return [h], decision
 
     def _scan_contradiction(
         self, h: MapHypothesis, t: Traversal, decision: Decision
@@ -373,7 +396,8 @@ class HypothesisStepper:
         obs = t.arrival
         index = obs.arrival_index
         decision = self.association.decide(h, t, visit, m.depart_slot, m.odo, m.cov)
-        interpretations, _ = self.association.interpretations(h, decision, m.log_edge)
+        chain = self._continuation(h, m)
+        interpretations, _ = self.association.interpretations(h, decision, m.log_edge, chain)
         out: list[MapHypothesis] = []
         for i in interpretations:
             node, alignment = i.node, i.alignment
@@ -394,7 +418,7 @@ class HypothesisStepper:
             child = h.fork()
             if node is None:
                 self._new_node(child, m, decision, "new", hang, length, link)
-                self._mark_doubt(child, decision)
+                self._note_new(child, decision, chain)
             else:
                 arrival = Arrival(t.step, True, "match", -1, dict(decision.counts))
                 closed = self._close(
@@ -495,7 +519,10 @@ class HypothesisStepper:
         decision: Decision,
     ) -> list[MapHypothesis]:
         index = m.t.arrival.arrival_index
-        interpretations, log_place = self.association.interpretations(h, decision, m.log_edge)
+        chain = self._continuation(h, m)
+        interpretations, log_place = self.association.interpretations(
+            h, decision, m.log_edge, chain
+        )
         kept = [
             i
             for i in interpretations
@@ -506,10 +533,10 @@ class HypothesisStepper:
             matched = self._settle(h, m, decision, match, "match" if match else "new")
             # (log lambda of the map before the arrival: a rejected closure's new node.)
             h.score += kept[0].log_likelihood if matched else log_place
-            if match is None:
-                self._mark_doubt(h, decision)
+            if not matched:
+                self._note_new(h, decision, chain)
             return [h]
-        children = [c for i in kept if (c := self._child(h, m, decision, i)) is not None]
+        children = [c for i in kept if (c := self._child(h, m, decision, i, chain)) is not None]
         if not children:
             self._settle(h, m, decision, None, "new")
             return [h]
@@ -522,13 +549,14 @@ class HypothesisStepper:
         m: _Move,
         decision: Decision,
         interpretation: Interpretation,
+        chain: Continuation | None = None,
     ) -> MapHypothesis | None:
         """A fork of ``h`` under one interpretation, or None when the chi-square rejects it."""
         child = h.fork()
         child.score += interpretation.log_likelihood
         if interpretation.node is None:
             self._settle(child, m, decision, None, "new")
-            self._mark_doubt(child, decision)
+            self._note_new(child, decision, chain)
             return child
         match = (interpretation.node, interpretation.alignment)
         arrival = Arrival(m.t.step, True, "match", -1, dict(decision.counts))
@@ -539,12 +567,64 @@ class HypothesisStepper:
             child.flag = "planarity"
         return child
 
-    def _mark_doubt(self, h: MapHypothesis, decision: Decision) -> None:
-        """``h`` took this arrival for a new place: mark it
+    def _note_new(self, h: MapHypothesis, decision: Decision, chain: Continuation | None) -> None:
+        """``h`` took this arrival for a new place (its latest arrival's node): mark it
         :attr:`~MapHypothesis.doubted` when a match's scan passed and only the want of tests
-        made that match doubtful."""
+        made that match doubtful; and note what the place looks like
+        (:attr:`~MapHypothesis.alias`): the node it continues (``chain`` passed), else the
+        likeliest match whose scan passed."""
         if decision.scanned and self.association.doubting:
             h.doubted = True
+        if not self.config.association.repeat_credit:
+            return
+        node = h.arrivals[-1].map_node
+        if chain is not None and chain.passed:
+            h.alias[node] = (chain.node, tuple(chain.alignment.slot_of))
+        elif decision.scanned:
+            best = decision.scanned[0]
+            h.alias[node] = (best.node, tuple(best.alignment.slot_of))
+
+    def _continuation(self, h: MapHypothesis, m: _Move) -> Continuation | None:
+        """The arrival as a continuation of a look-alike in ``h``
+        (:meth:`Association.continuation`), or None (also with ``repeat_credit`` off)."""
+        if not self.config.association.repeat_credit:
+            return None
+        return self.association.continuation(h, m.visit.node, m.depart_slot, m.t.arrival)
+
+    def _chain_tests(
+        self,
+        h: MapHypothesis,
+        t: Traversal,
+        out: list[MapHypothesis],
+        decision: Decision | None,
+        depart: tuple[int, int],
+    ) -> None:
+        """The repeat rate's tests (:class:`~hsslam.associate.novelty.RepeatModel`) in the
+        best hypothesis ``h``; ``out``: what it became by move ``t``, which left ``depart``
+        (node, slot). Where an arrival looked like a certainly different place ``X`` (a far
+        look-alike), the node it became is remembered with ``X``; whenever the robot later
+        leaves that node through a slot whose counterpart at ``X`` is mapped (to ``X'``),
+        the arrival is scan-tested against ``X'`` (once per slot; not where a child put the
+        arrival at ``X'`` itself)."""
+        if not self.config.association.repeat_credit:
+            return
+        node, slot = depart
+        far = self._far_alias.get(node)
+        # (The node may be another hypothesis' of that number since: its slots must fit.)
+        if far is not None and slot not in far[2] and slot < len(far[1]):
+            c = self.association.counterpart(h, far[0], far[1][slot], t.arrival)
+            if c is not None:
+                far[2].add(slot)
+                if all(k.arrivals[-1].map_node != c.node for k in out if k.arrivals):
+                    self.association.repeat.record(c.passed)
+        if decision is None or not decision.far_alike or not out:
+            return
+        visit = out[0].visit  # the likeliest interpretation's node for the arrival
+        a = decision.far_alike[0]
+        slots = [0] * len(visit.slot_of)
+        for m, own in enumerate(visit.slot_of):
+            slots[own] = a.alignment.slot_of[m]
+        self._far_alias[visit.node] = (a.node, tuple(slots), set())
 
 
 def straightest_way(slot_angles: np.ndarray, entry: int) -> int | None:
