@@ -13,9 +13,9 @@ from scipy.stats import beta
 from hsslam.associate import Candidate, FunctionOdometryTest, mlda
 from hsslam.associate.novelty import (
     FAR_D2,
+    REPEAT_MIN_TESTS,
     UNIFORM_WEIGHT,
     EdgePrior,
-    REPEAT_MIN_TESTS,
     NewPlaceModel,
     RepeatModel,
     edge_frame,
@@ -325,9 +325,7 @@ def test_repeat_rate_is_a_lower_bound_once_enough_tests():
     assert never.rate == 0.0 and never.credit(0.05) == 0.0
 
 
-@given(
-    passes=st.integers(1, 200), fails=st.integers(0, 200), f=st.floats(1e-4, 0.999)
-)
+@given(passes=st.integers(1, 200), fails=st.integers(0, 200), f=st.floats(1e-4, 0.999))
 def test_repeat_credit_lies_between_nothing_and_a_match(passes, fails, f):
     """``log((1 - rho) + rho / f)``: 0 at rho 0, ``-log f`` (a match's scan term) at rho 1,
     and in between for any rho; nothing for f outside (0, 1)."""
