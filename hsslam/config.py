@@ -242,8 +242,12 @@ class AssociationConfig(_Section):
         repeating around a look-alike) earns the credit of
         :class:`~hsslam.associate.novelty.RepeatModel`, learned from places certainly
         different, so that a map that took a copy of a block for the block does not gain
-        ``-log f`` with each known move over the true one mapping the copy. False: a new
-        place's scan earns nothing (the earlier rule).
+        ``-log f`` with each known move over the true one mapping the copy. Off by default:
+        measured (the sweeps' seeds, u = 0.2 unless said) it maps the sparse identical world
+        10 of 10 (9 without), the identical grid 9 of 10 (9 without, another seed lost: a
+        true revisit's duplicate earns the credit too), warehouse032 at u = 0.02-0.2 2, 2, 3,
+        1 of 3 (3, 3, 3, 1 without: true known moves whose scans fail, and duplicates with
+        credit beside them). The varied world makes no chain test: no change there.
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
@@ -303,7 +307,7 @@ class AssociationConfig(_Section):
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = True
     doubt_unique_scans: bool = False
-    repeat_credit: bool = True
+    repeat_credit: bool = False
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
     # false says plainly.

@@ -203,6 +203,8 @@ def test_a_continuation_is_the_look_alikes_neighbour_through_the_counterpart_edg
     assert parts.association.continuation(h, 3, 2, obs(ANGLES_B, 0)) is None  # unexplored
     assert parts.association.continuation(h, 0, 0, obs(ANGLES_B, 0)) is None  # no look-alike
     assert parts.association.continuation(h, 3, 0, obs(ANGLES_C, 0)) is None  # degree 4
+    # A node number whose node has no such slot (another hypothesis' numbering): nothing.
+    assert parts.association.counterpart(h, 1, 3, obs(ANGLES_B, 0)) is None
 
 
 def test_a_passing_continuation_earns_a_new_place_the_repeat_credit():
@@ -213,8 +215,8 @@ def test_a_passing_continuation_earns_a_new_place_the_repeat_credit():
     from hsslam.associate.novelty import RepeatModel
     from hsslam.slam.association import Continuation
 
-    def new_place(chain, **config):
-        parts = Parts(SLAMConfig(multi_hypothesis=True, **config))
+    def new_place(chain, repeat_credit=True):
+        parts = Parts(SLAMConfig(multi_hypothesis=True, repeat_credit=repeat_credit))
         parts.association.new_place.record([True] * 30 + [False] * 70)
         parts.association.repeat = RepeatModel(tests=20, passes=20)
         h = _aliased(parts)
@@ -786,27 +788,37 @@ def test_a_100_node_world_at_u_02_is_mapped_right():
 
 
 @pytest.mark.slow
-def test_an_identical_block_world_at_u_02_keeps_its_decisions():
+@pytest.mark.parametrize(
+    ("repeat_credit", "arrivals", "forks", "chain"),
+    [(False, 465, 356, (18, 9)), (True, 457, 438, (16, 7))],
+)
+def test_an_identical_block_world_at_u_02_keeps_its_decisions(
+    repeat_credit, arrivals, forks, chain
+):
     """Where every crossing of a kind looks the same the multi-hypothesis association does
     the work (forks, commits, prunes), and a change meant to keep decisions can still move
     them (one did, unnoticed, two stops back). This world (60 GVG nodes, the hook's) is cheap
-    enough to pin: the arrival and fork counts move with any decision."""
+    enough to pin: the arrival and fork counts move with any decision. The repeat rate's
+    chain tests are made either way (they say how much the world repeats); only with
+    ``repeat_credit`` do they score."""
+    config = SLAMConfig().with_overrides(association={"repeat_credit": repeat_credit})
     r = run(
         WorldSpec(size_m=1500, nodes=60, seed=7, blocks="identical"),
         uncertainty=0.2,
         seed=7,
+        config=config,
         out=None,
         progress=False,
     )
     s = r.summary
     assert s["success_rate"] == 1.0 and s["map_correct"] is True
-    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, 457)
+    assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, arrivals)
     assert s["associations"]["correct"] == 108
-    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (438, 16)
-    # The world repeats around a look-alike: chain tests, 7 of 16 passed (RepeatModel).
+    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (forks, 16)
     place = s["new_place_test"]
-    assert (place["repeat_tests"], place["repeat_passes"]) == (16, 7)
-    assert place["repeat_rate"] == pytest.approx(beta.ppf(0.1, 7, 10), rel=1e-9)
+    assert (place["repeat_tests"], place["repeat_passes"]) == chain
+    tests, passes = chain
+    assert place["repeat_rate"] == pytest.approx(beta.ppf(0.1, passes, tests - passes + 1))
 
 
 #: The shipped run's replay, ``(outcome, map_node)`` per arrival. Taken from the current code;

@@ -323,7 +323,7 @@ class Association:
         unexplored, the arrival cannot be ``X'`` (another degree or type), or the scan test
         is off."""
         alias = h.alias.get(node)
-        if alias is None or not self.cfg.scan_test:
+        if alias is None or not self.cfg.scan_test or depart_slot >= len(alias[1]):
             return None
         return self.counterpart(h, alias[0], alias[1][depart_slot], obs)
 
@@ -332,8 +332,9 @@ class Association:
     ) -> Continuation | None:
         """``obs`` scan-tested against the node at the other end of slot ``slot`` of mapped
         node ``of`` in ``h`` (entered through that edge's slot there); ``None`` where the
-        slot is unexplored or the arrival cannot be that node."""
-        if of not in h.signatures:
+        slot is unexplored or the arrival cannot be that node, and where ``of`` has no such
+        slot (a node number of another hypothesis' map, from the repeat rate's tests)."""
+        if of not in h.signatures or not 0 <= slot < h.belief.degree(of):
             return None
         there = h.belief.neighbour(of, slot)
         if there is None:

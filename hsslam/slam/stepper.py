@@ -605,9 +605,8 @@ class HypothesisStepper:
         look-alike), the node it became is remembered with ``X``; whenever the robot later
         leaves that node through a slot whose counterpart at ``X`` is mapped (to ``X'``),
         the arrival is scan-tested against ``X'`` (once per slot; not where a child put the
-        arrival at ``X'`` itself)."""
-        if not self.config.association.repeat_credit:
-            return
+        arrival at ``X'`` itself). Made with ``repeat_credit`` off too: ``rho`` then only says
+        how much the world repeats (``summary.json``)."""
         node, slot = depart
         far = self._far_alias.get(node)
         # (The node may be another hypothesis' of that number since: its slots must fit.)
