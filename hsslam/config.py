@@ -246,8 +246,9 @@ class AssociationConfig(_Section):
         measured (the sweeps' seeds, u = 0.2 unless said) it maps the sparse identical world
         10 of 10 (9 without), the identical grid 9 of 10 (9 without, another seed lost: a
         true revisit's duplicate earns the credit too), warehouse032 at u = 0.02-0.2 2, 2, 3,
-        1 of 3 (3, 3, 3, 1 without: true known moves whose scans fail, and duplicates with
-        credit beside them). The varied world makes no chain test: no change there.
+        2 of 3 (3, 3, 3, 1 without: true known moves whose scans fail, and duplicates with
+        credit beside them), identical blocks at u = 0.3 3 of 5 (3 of 5 without, other seeds).
+        The varied world makes no chain test: no change there.
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
