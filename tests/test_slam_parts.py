@@ -215,7 +215,7 @@ def test_a_passing_continuation_earns_a_new_place_the_repeat_credit():
     from hsslam.associate.novelty import RepeatModel
     from hsslam.slam.association import Continuation
 
-    def new_place(chain, repeat_credit=True):
+    def new_place(chain, repeat_credit=True):  # (the default, said here for the off case)
         parts = Parts(SLAMConfig(multi_hypothesis=True, repeat_credit=repeat_credit))
         parts.association.new_place.record([True] * 30 + [False] * 70)
         parts.association.repeat = RepeatModel(tests=20, passes=20)
@@ -789,19 +789,22 @@ def test_a_100_node_world_at_u_02_is_mapped_right():
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("repeat_credit", "arrivals", "forks", "chain"),
-    [(False, 465, 356, (18, 9)), (True, 457, 438, (16, 7))],
+    ("association", "arrivals", "forks", "alive", "chain"),
+    [
+        ({}, 457, 479, 24, (16, 7)),
+        ({"repeat_credit": False, "max_hypotheses": 16}, 465, 356, 16, (18, 9)),
+    ],
 )
 def test_an_identical_block_world_at_u_02_keeps_its_decisions(
-    repeat_credit, arrivals, forks, chain
+    association, arrivals, forks, alive, chain
 ):
     """Where every crossing of a kind looks the same the multi-hypothesis association does
     the work (forks, commits, prunes), and a change meant to keep decisions can still move
     them (one did, unnoticed, two stops back). This world (60 GVG nodes, the hook's) is cheap
-    enough to pin: the arrival and fork counts move with any decision. The repeat rate's
-    chain tests are made either way (they say how much the world repeats); only with
-    ``repeat_credit`` do they score."""
-    config = SLAMConfig().with_overrides(association={"repeat_credit": repeat_credit})
+    enough to pin: the arrival and fork counts move with any decision. The defaults, and the
+    previous ones (no repeat credit, 16 alive). The repeat rate's chain tests are made either
+    way (they say how much the world repeats); only with ``repeat_credit`` do they score."""
+    config = SLAMConfig().with_overrides(association=association)
     r = run(
         WorldSpec(size_m=1500, nodes=60, seed=7, blocks="identical"),
         uncertainty=0.2,
@@ -814,7 +817,7 @@ def test_an_identical_block_world_at_u_02_keeps_its_decisions(
     assert s["success_rate"] == 1.0 and s["map_correct"] is True
     assert (s["gvg_nodes"], s["mapped_nodes"], s["arrivals"]) == (67, 67, arrivals)
     assert s["associations"]["correct"] == 108
-    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (forks, 16)
+    assert (s["hypotheses"]["forks"], s["hypotheses"]["max_alive"]) == (forks, alive)
     place = s["new_place_test"]
     assert (place["repeat_tests"], place["repeat_passes"]) == chain
     tests, passes = chain
