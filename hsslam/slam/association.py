@@ -26,6 +26,13 @@ Two rules, by ``multi_hypothesis``:
   hypotheses pull ahead of the true one until the ratio pruned it: 5 of 10 seeds mapped right
   with it, the 5 that failed map right without it. Where scans are unique (``f = 0``) a
   passing scan is the same place: the new place is then not an interpretation.
+
+  Where the world repeats, a new place reached from a place that looked like a mapped node,
+  whose scan passes against that node's neighbour through the corresponding edge (a
+  :class:`Continuation`), also earns the repeat credit of
+  :class:`~hsslam.associate.novelty.RepeatModel` (``repeat_credit``): look-alikes of copied
+  blocks come in chains, and counting each as an independent chance favoured the map that took
+  the copy for the block.
 """
 
 from __future__ import annotations
