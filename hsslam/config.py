@@ -186,11 +186,7 @@ class AssociationConfig(_Section):
         (identical blocks u = 0.1 and 0.2: 4 of 5 failed seeds map right at 1e6; a bound of
         16 at 1e4 mapped 2 of 4).
     max_hypotheses
-        The most hypotheses alive at once; the least likely beyond it are dropped. 24, with
-        ``repeat_credit``: identical blocks at u = 0.2 10 of 10 (16: 9 of 10, the truth
-        dropped by the bound 6.2 nats behind a duplicate), warehouse032 at u = 0.02-0.2 2, 2,
-        3, 3 of 3 (16 without the credit: 3, 3, 3, 1), at 1.4x the identical world's median
-        wall (136 s against 97 s). Earlier, 16: on the
+        The most hypotheses alive at once; the least likely beyond it are dropped. 16: on the
         identical-block world the 5 seeds (of 40, u = 0.02-0.2) that failed with 8 all failed
         the same way, the true hypothesis crowded out by 8 wrong ones within 9 nats after one
         unlikely arrival (a true revisit at d2 = 22.8, a closure of a long loop 7 nats below a
@@ -246,12 +242,15 @@ class AssociationConfig(_Section):
         repeating around a look-alike) earns the credit of
         :class:`~hsslam.associate.novelty.RepeatModel`, learned from places certainly
         different, so that a map that took a copy of a block for the block does not gain
-        ``-log f`` with each known move over the true one mapping the copy. On by default,
-        with ``max_hypotheses`` 24 (the sweeps' seeds, u = 0.2): identical blocks 10 of 10
-        (9 of 10 without both), warehouse032 at u = 0.02-0.2 2, 2, 3, 3 of 3 (3, 3, 3, 1).
-        With 16 alone it maps identical blocks 9 of 10 (another seed lost: a duplicate of a
-        true revisit earns the credit too and crowds the truth out), warehouse032 2, 2, 3, 2.
-        The varied world makes no chain test. False: a new place's scan earns nothing.
+        ``-log f`` with each known move over the true one mapping the copy. Off by default:
+        measured (the sweeps' seeds, u = 0.2 unless said) it maps the sparse identical world
+        10 of 10 (9 without), the identical grid 9 of 10 (9 without, another seed lost: a
+        true revisit's duplicate earns the credit too), warehouse032 at u = 0.02-0.2 2, 2, 3,
+        2 of 3 (3, 3, 3, 1 without: true known moves whose scans fail, and duplicates with
+        credit beside them), identical blocks at u = 0.3 3 of 5 (3 of 5 without, other seeds).
+        With ``max_hypotheses`` 24 beside it: identical blocks at u = 0.2 10 of 10,
+        warehouse032 2, 2, 3, 3, but identical blocks at u = 0.3 0 of 5. The varied world
+        makes no chain test: no change there.
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a
@@ -305,13 +304,13 @@ class AssociationConfig(_Section):
     # Likelihood ratios: > 1 and finite (log 1e300 = 691 nats; infinity keeps everything).
     hypothesis_ratio: float = Field(1e6, gt=1.0, le=1e300)
     # [1, 1000]: each hypothesis holds a pose graph of its own.
-    max_hypotheses: int = Field(24, ge=1, le=1000)
+    max_hypotheses: int = Field(16, ge=1, le=1000)
     # [0, 10 000]: each pruned hypothesis kept holds its pose graph.
     revival_pool: int = Field(64, ge=0, le=10_000)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = True
     doubt_unique_scans: bool = False
-    repeat_credit: bool = True
+    repeat_credit: bool = False
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
     # false says plainly.

@@ -164,6 +164,6 @@ def test_a_wrong_closure_that_a_known_scan_exposes_is_undone_by_revival():
     assert (s["injected"], s["detected"], s["undone"], s["wrong_by_truth"]) == (3, 3, 3, 3)
     assert s["detected_by"] == ["scan", "revival+scan", "revival+scan"]
     assert (s["steps"], s["arrivals_to_detect"]) == ([64, 74, 81], [4, 4, 2])
-    assert r.summary["map_correct"] is True and r.summary["arrivals"] == 332
+    assert r.summary["map_correct"] is True and r.summary["arrivals"] == 327
     assert r.summary["associations"]["false_match"] == 0
-    assert r.summary["hypotheses"]["pruned"]["scan"] == 11
+    assert r.summary["hypotheses"]["pruned"]["scan"] == 6

@@ -215,7 +215,7 @@ def test_a_passing_continuation_earns_a_new_place_the_repeat_credit():
     from hsslam.associate.novelty import RepeatModel
     from hsslam.slam.association import Continuation
 
-    def new_place(chain, repeat_credit=True):  # (the default, said here for the off case)
+    def new_place(chain, repeat_credit=True):
         parts = Parts(SLAMConfig(multi_hypothesis=True, repeat_credit=repeat_credit))
         parts.association.new_place.record([True] * 30 + [False] * 70)
         parts.association.repeat = RepeatModel(tests=20, passes=20)
@@ -791,8 +791,8 @@ def test_a_100_node_world_at_u_02_is_mapped_right():
 @pytest.mark.parametrize(
     ("association", "arrivals", "forks", "alive", "chain"),
     [
-        ({}, 457, 479, 24, (16, 7)),
-        ({"repeat_credit": False, "max_hypotheses": 16}, 465, 356, 16, (18, 9)),
+        ({}, 465, 356, 16, (18, 9)),
+        ({"repeat_credit": True, "max_hypotheses": 24}, 457, 479, 24, (16, 7)),
     ],
 )
 def test_an_identical_block_world_at_u_02_keeps_its_decisions(
@@ -802,8 +802,8 @@ def test_an_identical_block_world_at_u_02_keeps_its_decisions(
     the work (forks, commits, prunes), and a change meant to keep decisions can still move
     them (one did, unnoticed, two stops back). This world (60 GVG nodes, the hook's) is cheap
     enough to pin: the arrival and fork counts move with any decision. The defaults, and the
-    previous ones (no repeat credit, 16 alive). The repeat rate's chain tests are made either
-    way (they say how much the world repeats); only with ``repeat_credit`` do they score."""
+    repeat credit with 24 alive. The repeat rate's chain tests are made either way (they say
+    how much the world repeats); only with ``repeat_credit`` do they score."""
     config = SLAMConfig().with_overrides(association=association)
     r = run(
         WorldSpec(size_m=1500, nodes=60, seed=7, blocks="identical"),
