@@ -254,29 +254,14 @@ def mlda(
         "place": len(passing),
         "nodes": len({h.node for h in passing}),
     }
-    seen = tuple(far_scan)
-    if not passing:
-        return Decision(
-            "new", None, (), counts, seen, scanned, tuple(tested_all), tuple(missed), alike
-        )
-    if len(passing) == 1:
-        return Decision(
-            "match",
-            (passing[0].node, passing[0].alignment),
-            tuple(passing),
-            counts,
-            seen,
-            scanned,
-            tuple(tested_all),
-            tuple(missed),
-            alike,
-        )
+    kind = "new" if not passing else "match" if len(passing) == 1 else "ambiguous"
+    match = (passing[0].node, passing[0].alignment) if kind == "match" else None
     return Decision(
-        "ambiguous",
-        None,
+        kind,
+        match,
         tuple(passing),
         counts,
-        seen,
+        tuple(far_scan),
         scanned,
         tuple(tested_all),
         tuple(missed),

@@ -87,9 +87,7 @@ class NewPlaceModel:
         """``f``: the probability that another place passes the scan test, as the one-sided
         90 % Clopper-Pearson *lower* bound (0 while no such test has passed): the test may
         only reject matches where look-alikes are shown to be common, never on a guess."""
-        if self.passes == 0:
-            return 0.0
-        return _beta_ppf(0.1, self.passes, self.tests - self.passes + 1)
+        return _lower_bound(self.passes, self.tests)
 
     @property
     def unique(self) -> bool:
@@ -186,9 +184,7 @@ class RepeatModel:
     def rate(self) -> float:
         """``rho``: the 90 % lower bound of the pass rate, 0 before ``min_tests`` tests or
         without a pass."""
-        if self.tests < self.min_tests or self.passes == 0:
-            return 0.0
-        return _beta_ppf(0.1, self.passes, self.tests - self.passes + 1)
+        return 0.0 if self.tests < self.min_tests else _lower_bound(self.passes, self.tests)
 
     def credit(self, f: float) -> float:
         """``log((1 - rho) + rho / f)``: what a continuation's passing scan earns a new place
@@ -198,6 +194,11 @@ class RepeatModel:
         if rho <= 0.0 or not 0.0 < f < 1.0:
             return 0.0
         return math.log1p(rho * (1.0 / f - 1.0))
+
+
+def _lower_bound(passes: int, tests: int) -> float:
+    """The one-sided 90 % Clopper-Pearson lower bound of a pass rate (0 without a pass)."""
+    return 0.0 if passes == 0 else _beta_ppf(0.1, passes, tests - passes + 1)
 
 
 @functools.lru_cache(maxsize=256)
