@@ -27,6 +27,17 @@ mostly at grazing incidence, where a small offset changes the range by metres). 
 with the off-surface excess, this is what separates a T from a plus, or from a node whose
 street is closed off.
 
+Start. Gauss-Newton from the hypothesised heading finds the nearest local minimum, and with
+nearest-point association that need not be the right one: in a crossing of long aisles a
+heading error of 0.04 rad, well inside the prior, moves a return 30 m out by more than a metre,
+onto the next rack's corner, and the fit stuck there (warehouse032, u = 0.02: a true known
+move's scan failed with a statistic of 2155 at the edge angles' heading and passed with 199
+from 0.036 rad beside it; 3 of the truth's first 257 known moves). So the fit starts from the
+heading offset, on a grid over ``+-3 sigma_heading`` in steps of ``sigma_heading / 3``, whose
+range profile (the arrival's ranges read at the stored beams' directions) differs least from
+the stored one in capped log range ratio, ties going to the smaller offset: a correlative
+search in one dimension (both scans must be full turns; otherwise the fit starts at 0).
+
 Statistic. ``d`` is fitted by Gauss-Newton with re-association, trimming in each round the
 fraction ``trim`` of residuals that fit worst, and ``T = sum of kept squared normalised
 residuals + d^T P^-1 d``. In the linear Gaussian model without trimming ``T ~ chi-square(n)``
@@ -69,6 +80,14 @@ REACH_MARGIN = 0.2
 SURFACE_RADIUS = 0.5
 #: Floor of a residual's standard deviation, in units of sigma_range (local line-fit error).
 FLOOR = 0.2
+#: The heading search's window (in units of sigma_heading, each side) and its steps per unit.
+HEADING_WINDOW = 3.0
+HEADING_STEPS = 3
+#: Cap of one beam's ``|log(r_arrival / r_stored)|`` in the heading search (so a beam through
+#: an opening, or at a depth jump, counts as one mismatch whatever its ranges) and the floor
+#: of a range there (metres; no log of 0).
+PROFILE_CAP = 0.5
+PROFILE_FLOOR = 1e-3
 #: Share of the worst residuals the scan test leaves out (people, beams at depth
 #: discontinuities).
 SCAN_TRIM = 0.05
@@ -290,6 +309,30 @@ def _blocked(
     return inside & hit[idx] & hit[lo] & hit[hi], ranges[idx]
 
 
+def heading_start(
+    obs_ranges: np.ndarray,
+    obs_angles: np.ndarray,
+    stored_ranges: np.ndarray,
+    stored_angles: np.ndarray,
+    heading: float,
+    sigma_heading: float,
+) -> float:
+    """The heading offset the scan fit starts from (see the module docstring, "Start"): of
+    the grid ``k sigma_heading / HEADING_STEPS`` for ``|k| <= HEADING_WINDOW HEADING_STEPS``,
+    the one at which the arrival's range profile (clipped ranges ``obs_ranges`` at robot-frame
+    ``obs_angles``, a full turn, read at ``stored_angles - heading - offset`` by periodic
+    linear interpolation) is closest to ``stored_ranges`` in ``sum min(|log ratio|,
+    PROFILE_CAP)``; the smaller offset among equals."""
+    span = round(HEADING_WINDOW * HEADING_STEPS)
+    k = np.arange(-span, span + 1)
+    offsets = k[np.argsort(np.abs(k), kind="stable")] * (sigma_heading / HEADING_STEPS)
+    where = stored_angles[None, :] - (heading + offsets)[:, None]
+    read = np.interp(where.ravel(), obs_angles, obs_ranges, period=TWO_PI).reshape(where.shape)
+    ratio = np.log(np.maximum(read, PROFILE_FLOOR) / np.maximum(stored_ranges, PROFILE_FLOOR))
+    cost = np.minimum(np.abs(ratio), PROFILE_CAP).sum(axis=1)
+    return float(offsets[int(np.argmin(cost))])
+
+
 def scan_test(
     obs_scan: Scan,
     heading: float,
@@ -301,6 +344,7 @@ def scan_test(
     trim: float = SCAN_TRIM,
     outliers: float = 0.0,
     iterations: int = 6,
+    heading_search: bool = True,
 ) -> ScanTest:
     """Compare an arrival scan with a node's stored scan under a hypothesised heading.
 
@@ -328,6 +372,9 @@ def scan_test(
         whose trimmed moments give the p-value.
     iterations
         Gauss-Newton rounds (each re-associates and re-trims).
+    heading_search
+        Start the fit from :func:`heading_start`'s offset (full-turn scans only) rather than
+        from the hypothesised heading itself.
 
     Returns
     -------
@@ -362,6 +409,8 @@ def scan_test(
     floor2 = (FLOOR * sigma_range) ** 2
     prior_info = np.diag([sigma_offset**-2, sigma_offset**-2, sigma_heading**-2])
     d = np.zeros(3)
+    if heading_search and o_full and s_full:
+        d[2] = heading_start(orr, oa, sr, sa, heading, sigma_heading)
 
     def residuals(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normalised residuals and their Jacobian (rows: points, then free-space beams)."""
