@@ -1,0 +1,102 @@
+"""Benchmark: the scan test with its heading start against the plain Gauss-Newton fit from the
+told heading (the method before it: ``scan_test(..., heading_search=False)``).
+
+Run from the project root::
+
+    python benchmarks/bench_scan.py [--stops 80] [--errors 13] [--seed 0]
+
+For each world it ray-casts pairs of scans at the same stop (1 degree beams, 5 cm range noise),
+the second facing along another street or aisle than the first, and tests the second against
+the first at headings that err by up to 2 sigma_heading (0.05 rad), as an arrival's heading
+from its edge angles does. It prints, per world and method, the tests whose p is below the
+test's threshold ``gamma_s`` (1e-3: a true revisit rejected) or below 0.05, the smallest p, and
+the time per test (median of all tests). Worlds: warehouse032 (``../shared/maps``; skipped
+with a note where absent), the identical-block and varied-block worlds of ``hse``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hsslam.associate.scan import scan_test
+from hsslam.config import SLAMConfig
+from hsslam.gvg import extract_gvg
+from hsslam.robot.sensor import RayCaster, take_scan
+from hsslam.world import OccupancyGrid, load_map
+from hsslam.world.hse import hse
+
+MAPS = Path(__file__).resolve().parents[1] / ".." / "shared" / "maps"
+SIGMA_HEADING = 0.05
+GAMMA_S = 1e-3
+
+
+def _stops(grid: OccupancyGrid, count: int, rng: np.random.Generator) -> list[np.ndarray]:
+    gvg = extract_gvg(grid)
+    nodes = [gvg.node(i) for i in gvg.node_ids if gvg.node(i).degree >= 3]
+    pick = rng.choice(len(nodes), size=min(count, len(nodes)), replace=False)
+    return [nodes[int(k)] for k in pick]
+
+
+def run_world(name: str, grid: OccupancyGrid, args: argparse.Namespace) -> None:
+    rng = np.random.default_rng(args.seed)
+    caster = RayCaster(grid)
+    # The SLAM's range sigma: the sensor's and the map's cells (``hsslam.pipeline``).
+    sigma = math.hypot(0.05, SLAMConfig().association.scan_cells * grid.resolution)
+    errors = np.linspace(-2.0 * SIGMA_HEADING, 2.0 * SIGMA_HEADING, args.errors)
+    results: dict[bool, tuple[list[float], list[float]]] = {True: ([], []), False: ([], [])}
+    for node in _stops(grid, args.stops, rng):
+        # Face along two of the node's edges, as a robot that arrived by them does.
+        angles = [s.angle for s in node.slots]
+        a, b = rng.choice(len(angles), size=2, replace=False)
+        theta_s, theta_a = angles[int(a)] + math.pi, angles[int(b)] + math.pi
+        stored = take_scan(caster, np.array([*node.xy, theta_s]), 360, 80.0, 0.05, rng)
+        arrival = take_scan(caster, np.array([*node.xy, theta_a]), 360, 80.0, 0.05, rng)
+        for e in errors:
+            for search in (False, True):
+                t0 = time.perf_counter()
+                p = scan_test(
+                    arrival,
+                    theta_a - theta_s + e,
+                    stored,
+                    sigma,
+                    sigma_heading=SIGMA_HEADING,
+                    heading_search=search,
+                ).p_value
+                results[search][0].append(p)
+                results[search][1].append(time.perf_counter() - t0)
+    for search, label in ((False, "from the told heading"), (True, "heading start (HEAD)")):
+        p = np.array(results[search][0])
+        ms = 1e3 * statistics.median(results[search][1])
+        print(
+            f"{name:<18} {label:<22} {p.size:>6} {np.count_nonzero(p < GAMMA_S):>10} "
+            f"{np.count_nonzero(p < 0.05):>8} {p.min():>10.2e} {ms:>8.2f}"
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stops", type=int, default=80, help="stops per world")
+    parser.add_argument("--errors", type=int, default=13, help="heading errors per stop")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    print(
+        f"{'world':<18} {'method':<22} {'tests':>6} {'p < 1e-3':>10} {'p < 0.05':>8} "
+        f"{'min p':>10} {'ms/test':>8}"
+    )
+    warehouse = MAPS / "warehouse032" / "map.yaml"
+    if warehouse.is_file():
+        run_world("warehouse032", load_map(warehouse), args)
+    else:
+        print(f"warehouse032: skipped, {warehouse} is absent")
+    run_world("identical blocks", hse(seed=0, blocks="identical"), args)
+    run_world("varied blocks", hse(seed=0), args)
+
+
+if __name__ == "__main__":
+    main()
