@@ -10,7 +10,9 @@ the second facing along another street or aisle than the first, and tests the se
 the first at headings that err by up to 2 sigma_heading (0.05 rad), as an arrival's heading
 from its edge angles does. It prints, per world and method, the tests whose p is below the
 test's threshold ``gamma_s`` (1e-3: a true revisit rejected) or below 0.05, the smallest p, and
-the time per test (median of all tests). Worlds: warehouse032 (``../shared/maps``; skipped
+the time per test (median of all tests). The third method is the test as a known move's check
+asks it (``accept=0.5``: stop at the first round that passes clearly; only whether p <=
+``gamma_s`` is used), whose rejections must equal HEAD's. Worlds: warehouse032 (``../shared/maps``; skipped
 with a note where absent), the identical-block and varied-block worlds of ``hse``.
 """
 
@@ -49,7 +51,12 @@ def run_world(name: str, grid: OccupancyGrid, args: argparse.Namespace) -> None:
     # The SLAM's range sigma: the sensor's and the map's cells (``hsslam.pipeline``).
     sigma = math.hypot(0.05, SLAMConfig().association.scan_cells * grid.resolution)
     errors = np.linspace(-2.0 * SIGMA_HEADING, 2.0 * SIGMA_HEADING, args.errors)
-    results: dict[bool, tuple[list[float], list[float]]] = {True: ([], []), False: ([], [])}
+    methods = {
+        "from the told heading": {"heading_search": False},
+        "heading start (HEAD)": {},
+        "HEAD, accept at 0.5": {"accept": 0.5},
+    }
+    results: dict[str, tuple[list[float], list[float]]] = {m: ([], []) for m in methods}
     for node in _stops(grid, args.stops, rng):
         # Face along two of the node's edges, as a robot that arrived by them does.
         angles = [s.angle for s in node.slots]
@@ -58,7 +65,7 @@ def run_world(name: str, grid: OccupancyGrid, args: argparse.Namespace) -> None:
         stored = take_scan(caster, np.array([*node.xy, theta_s]), 360, 80.0, 0.05, rng)
         arrival = take_scan(caster, np.array([*node.xy, theta_a]), 360, 80.0, 0.05, rng)
         for e in errors:
-            for search in (False, True):
+            for label, kwargs in methods.items():
                 t0 = time.perf_counter()
                 p = scan_test(
                     arrival,
@@ -66,13 +73,13 @@ def run_world(name: str, grid: OccupancyGrid, args: argparse.Namespace) -> None:
                     stored,
                     sigma,
                     sigma_heading=SIGMA_HEADING,
-                    heading_search=search,
+                    **kwargs,
                 ).p_value
-                results[search][0].append(p)
-                results[search][1].append(time.perf_counter() - t0)
-    for search, label in ((False, "from the told heading"), (True, "heading start (HEAD)")):
-        p = np.array(results[search][0])
-        ms = 1e3 * statistics.median(results[search][1])
+                results[label][0].append(p)
+                results[label][1].append(time.perf_counter() - t0)
+    for label in methods:
+        p = np.array(results[label][0])
+        ms = 1e3 * statistics.median(results[label][1])
         print(
             f"{name:<18} {label:<22} {p.size:>6} {np.count_nonzero(p < GAMMA_S):>10} "
             f"{np.count_nonzero(p < 0.05):>8} {p.min():>10.2e} {ms:>8.2f}"

@@ -130,3 +130,27 @@ def test_partial_scans_start_at_the_told_heading():
     b = scan_test(half, 0.02, half, 0.05, heading_search=False)
     assert a.statistic == b.statistic
     assert a.offset == b.offset
+
+
+def test_an_accepting_test_gives_the_full_verdict_sooner(warehouse):
+    """``accept=0.5`` stops at the first round that passes clearly: the verdict ``p <=
+    gamma_s`` is the full test's on the same stop (a pass) and on a T against a crossing (a
+    failure: every round runs, so the result is the full test's exactly)."""
+    caster, crossings, tees = warehouse
+    rng = np.random.default_rng(3)
+    for xy in crossings[:: max(1, len(crossings) // 8)]:
+        stored, arrival = _scans(caster, xy, 0.0, math.pi / 2, rng)
+        for e in (-0.05, 0.0, 0.03):
+            full = scan_test(arrival, math.pi / 2 + e, stored, 0.05)
+            quick = scan_test(arrival, math.pi / 2 + e, stored, 0.05, accept=0.5)
+            assert full.p_value > 0.5 and quick.p_value > 0.5
+    stored = take_scan(caster, np.array([*crossings[0], 0.0]), N_BEAMS, 80.0, 0.05, rng)
+    arrival = take_scan(caster, np.array([*tees[0], 0.0]), N_BEAMS, 80.0, 0.05, rng)
+    full = scan_test(arrival, 0.0, stored, 0.05)
+    quick = scan_test(arrival, 0.0, stored, 0.05, accept=0.5)
+    assert full.p_value < 1e-3
+    assert (quick.p_value, quick.statistic, quick.offset) == (
+        full.p_value,
+        full.statistic,
+        full.offset,
+    )

@@ -345,6 +345,7 @@ def scan_test(
     outliers: float = 0.0,
     iterations: int = 6,
     heading_search: bool = True,
+    accept: float | None = None,
 ) -> ScanTest:
     """Compare an arrival scan with a node's stored scan under a hypothesised heading.
 
@@ -375,6 +376,11 @@ def scan_test(
     heading_search
         Start the fit from :func:`heading_start`'s offset (full-turn scans only) rather than
         from the hypothesised heading itself.
+    accept
+        Stop as soon as the p-value at the current offset exceeds this (the returned test is
+        that round's): for a caller that only asks whether the scan fails, a test already
+        passing at a round is not refitted (the fit would only lower the statistic).
+        ``None``: every round.
 
     Returns
     -------
@@ -449,24 +455,32 @@ def scan_test(
         jac = np.vstack([jac / sig[:, None], np.zeros((free.size, 3))])
         return z, jac
 
+    def verdict(z: np.ndarray, d: np.ndarray) -> ScanTest:
+        """The test at offset ``d`` with its residuals ``z``."""
+        n = z.size
+        kept = n - math.floor(drop * n)
+        stat = float(np.sum(np.sort(z * z)[:kept]) + d @ prior_info @ d)
+        # The kept residuals are the smallest of the clean ones (n (1 - outliers) of them).
+        clean = n * (1.0 - outliers)
+        mean1, var1 = _trimmed_moments(max(0.0, 1.0 - kept / clean) if outliers else trim)
+        mean, var = clean * mean1, clean * var1
+        scale, dof = var / (2.0 * mean), 2.0 * mean * mean / var
+        p = chi2_sf(stat / scale, dof)
+        return ScanTest(p, stat, n, kept, (float(d[0]), float(d[1]), float(d[2])))
+
     for _ in range(max(1, iterations)):
         z, jac = residuals(d)
+        if accept is not None:
+            early = verdict(z, d)
+            if early.p_value > accept:
+                return early
         keep = np.argsort(z * z, kind="stable")[: z.size - math.floor(drop * z.size)]
         jk = jac[keep]
         # Gauss-Newton on the trimmed residuals plus the prior, from the current offset.
         step = np.linalg.solve(jk.T @ jk + prior_info, -(jk.T @ z[keep]) - prior_info @ d)
         d = d + step
     z, _ = residuals(d)
-    n = z.size
-    kept = n - math.floor(drop * n)
-    stat = float(np.sum(np.sort(z * z)[:kept]) + d @ prior_info @ d)
-    # The kept residuals are the smallest of the clean ones (n (1 - outliers) of them).
-    clean = n * (1.0 - outliers)
-    mean1, var1 = _trimmed_moments(max(0.0, 1.0 - kept / clean) if outliers else trim)
-    mean, var = clean * mean1, clean * var1
-    scale, dof = var / (2.0 * mean), 2.0 * mean * mean / var
-    p = chi2_sf(stat / scale, dof)
-    return ScanTest(p, stat, n, kept, (float(d[0]), float(d[1]), float(d[2])))
+    return verdict(z, d)
 
 
 #: Harmonics of a full scan's range profile kept by :func:`scan_descriptor`.

@@ -58,6 +58,7 @@ from hsslam.associate.scan import (
     clutter_outliers,
     scan_descriptor,
     scan_probability,
+    scan_test,
 )
 from hsslam.config import SLAMConfig
 from hsslam.robot.records import Observation, Scan, Traversal
@@ -69,6 +70,10 @@ from hsslam.slam.records import Visit
 #: descriptor only ranks (the same place is the nearest by far where scans are unique), and
 #: each test costs about 2 ms.
 RECOGNITION_CANDIDATES = 2
+#: A known move's scan test, asked only whether it fails (p <= gamma_s, where scans are
+#: unique), stops at the first round whose p exceeds this: true known moves pass at p near 1
+#: from the first round, and the rounds left would only lower the statistic.
+KNOWN_SCAN_ACCEPT = 0.5
 
 
 @dataclass(frozen=True)
@@ -119,6 +124,8 @@ class Association:
         #: How often the world repeats around a look-alike (``association.repeat_credit``).
         self.repeat = RepeatModel()
         self._scans = ScanCache()
+        #: p-values of known moves' scan tests stopped early (:data:`KNOWN_SCAN_ACCEPT`).
+        self._accepted = ScanCache()
         # Each hypothesis' known edge lengths, place density and vacancy for the current
         # arrival (its map does not change between MLDA and the interpretations), keyed by
         # identity and holding the hypothesis.
@@ -415,7 +422,26 @@ class Association:
         cfg = self.cfg
         if not cfg.scan_test or self.new_place.shown_alike > 0.0:
             return False
-        return self._scan_p(obs, signature, heading) <= cfg.gamma_s
+        key = (signature.scan, heading)
+        p = self._scans.get(obs.scan, key)
+        if p is None:
+            p = self._accepted.get(obs.scan, key)
+        if p is None:
+            # Only whether it fails is asked: a test passing clearly at some round stops
+            # there (a known move is nearly always the place, p near 1 from the first round).
+            test = scan_test(
+                obs.scan,
+                heading,
+                signature.scan,
+                self.range_sigma,
+                sigma_offset=self.sigma_offset,
+                outliers=self.scan_outliers,
+                accept=KNOWN_SCAN_ACCEPT,
+            )
+            p = test.p_value
+            # A test that ran every round is the full one; an accepted one is kept apart.
+            (self._accepted if p > KNOWN_SCAN_ACCEPT else self._scans).put(obs.scan, key, p)
+        return p <= cfg.gamma_s
 
     def _scan_p(self, obs: Observation, signature: NodeSignature, heading: float) -> float:
         """The scan test's p of the arrival against ``signature`` at ``heading`` (cached with
