@@ -83,6 +83,11 @@ FLOOR = 0.2
 #: The heading search's window (in units of sigma_heading, each side) and its steps per unit.
 HEADING_WINDOW = 3.0
 HEADING_STEPS = 3
+#: Gauss-Newton stops once a round moves the offset by less than these (metres, radians):
+#: half the tests converge in 3-4 of the 6 rounds, and stopping there moves p by at most
+#: 2e-4 of itself (``benchmarks/bench_scan.py``'s stops: no verdict at gamma_s changes).
+CONVERGED_M = 1e-4
+CONVERGED_RAD = 1e-5
 #: Cap of one beam's ``|log(r_arrival / r_stored)|`` in the heading search (so a beam through
 #: an opening, or at a depth jump, counts as one mismatch whatever its ranges) and the floor
 #: of a range there (metres; no log of 0).
@@ -333,6 +338,25 @@ def heading_start(
     return float(offsets[int(np.argmin(cost))])
 
 
+def _check_parameters(
+    sigma_range: float, sigma_offset: float, sigma_heading: float, trim: float, outliers: float
+) -> None:
+    """:func:`scan_test`'s parameters, or an :class:`AssociationError` naming the bad one."""
+    for name, value in (
+        ("sigma_range", sigma_range),
+        ("sigma_offset", sigma_offset),
+        ("sigma_heading", sigma_heading),
+    ):
+        if not (math.isfinite(value) and value > 0.0):
+            raise AssociationError(f"{name}: must be finite and > 0, got {value!r}")
+    if not 0.0 <= trim < 0.5:
+        raise AssociationError(f"trim: must be in [0, 0.5), got {trim!r}")
+    if not (0.0 <= outliers and trim + outliers < 0.5):
+        raise AssociationError(
+            f"outliers: must be >= 0 with trim + outliers < 0.5, got {outliers!r} (trim {trim!r})"
+        )
+
+
 def scan_test(
     obs_scan: Scan,
     heading: float,
@@ -372,7 +396,8 @@ def scan_test(
         well, and the kept residuals are the smallest of the ``n (1 - outliers)`` clean ones,
         whose trimmed moments give the p-value.
     iterations
-        Gauss-Newton rounds (each re-associates and re-trims).
+        Gauss-Newton rounds at most (each re-associates and re-trims); fewer once a round
+        moves the offset by less than ``CONVERGED_M`` and ``CONVERGED_RAD``.
     heading_search
         Start the fit from :func:`heading_start`'s offset (full-turn scans only) rather than
         from the hypothesised heading itself.
@@ -387,19 +412,7 @@ def scan_test(
     ScanTest
         See the module docstring for what ``p_value`` is.
     """
-    for name, value in (
-        ("sigma_range", sigma_range),
-        ("sigma_offset", sigma_offset),
-        ("sigma_heading", sigma_heading),
-    ):
-        if not (math.isfinite(value) and value > 0.0):
-            raise AssociationError(f"{name}: must be finite and > 0, got {value!r}")
-    if not 0.0 <= trim < 0.5:
-        raise AssociationError(f"trim: must be in [0, 0.5), got {trim!r}")
-    if not (0.0 <= outliers and trim + outliers < 0.5):
-        raise AssociationError(
-            f"outliers: must be >= 0 with trim + outliers < 0.5, got {outliers!r} (trim {trim!r})"
-        )
+    _check_parameters(sigma_range, sigma_offset, sigma_heading, trim, outliers)
     drop = trim + outliers
     stored = _stored(sig_scan)
     sr, sa, s_hit, s_full, q = stored.ranges, stored.angles, stored.hit, stored.full, stored.q
@@ -479,6 +492,8 @@ def scan_test(
         # Gauss-Newton on the trimmed residuals plus the prior, from the current offset.
         step = np.linalg.solve(jk.T @ jk + prior_info, -(jk.T @ z[keep]) - prior_info @ d)
         d = d + step
+        if max(abs(step[0]), abs(step[1])) < CONVERGED_M and abs(step[2]) < CONVERGED_RAD:
+            break  # converged: the association is settled, later rounds change nothing
     z, _ = residuals(d)
     return verdict(z, d)
 
