@@ -250,7 +250,9 @@ class AssociationConfig(_Section):
         credit beside them), identical blocks at u = 0.3 3 of 5 (3 of 5 without, other seeds).
         With ``max_hypotheses`` 24 beside it: identical blocks at u = 0.2 10 of 10,
         warehouse032 2, 2, 3, 3, but identical blocks at u = 0.3 0 of 5. The varied world
-        makes no chain test: no change there.
+        makes no chain test: no change there. (The warehouse032 figures predate the scan
+        test's heading start, whose wrong minimum failed those true known moves: with it
+        warehouse032 maps 12 of 12 with and without the credit.)
     defer_ambiguous
         Single rule: when several hypotheses pass MLDA, take the likeliest if it is
         ``defer_ratio`` times likelier than the runner-up (otherwise the arrival becomes a

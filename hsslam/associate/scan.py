@@ -520,7 +520,7 @@ def scan_descriptor(scan: Scan) -> np.ndarray | None:
 
 
 def scan_probability(
-    obs_scan: Scan, heading: float, sig_scan: Scan, sigma_range: float, **kwargs: float
+    obs_scan: Scan, heading: float, sig_scan: Scan, sigma_range: float, **kwargs: float | None
 ) -> float:
     """The p-value of :func:`scan_test` (same arguments): a probability in [0, 1]."""
     return scan_test(obs_scan, heading, sig_scan, sigma_range, **kwargs).p_value

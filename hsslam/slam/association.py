@@ -58,7 +58,6 @@ from hsslam.associate.scan import (
     clutter_outliers,
     scan_descriptor,
     scan_probability,
-    scan_test,
 )
 from hsslam.config import SLAMConfig
 from hsslam.robot.records import Observation, Scan, Traversal
@@ -422,32 +421,26 @@ class Association:
         cfg = self.cfg
         if not cfg.scan_test or self.new_place.shown_alike > 0.0:
             return False
-        key = (signature.scan, heading)
-        p = self._scans.get(obs.scan, key)
-        if p is None:
-            p = self._accepted.get(obs.scan, key)
-        if p is None:
-            # Only whether it fails is asked: a test passing clearly at some round stops
-            # there (a known move is nearly always the place, p near 1 from the first round).
-            test = scan_test(
-                obs.scan,
-                heading,
-                signature.scan,
-                self.range_sigma,
-                sigma_offset=self.sigma_offset,
-                outliers=self.scan_outliers,
-                accept=KNOWN_SCAN_ACCEPT,
-            )
-            p = test.p_value
-            # A test that ran every round is the full one; an accepted one is kept apart.
-            (self._accepted if p > KNOWN_SCAN_ACCEPT else self._scans).put(obs.scan, key, p)
-        return p <= cfg.gamma_s
+        # Only whether it fails is asked: a test passing clearly at some round stops there
+        # (a known move is nearly always the place, p near 1 from the first round).
+        return self._scan_p(obs, signature, heading, accept=KNOWN_SCAN_ACCEPT) <= cfg.gamma_s
 
-    def _scan_p(self, obs: Observation, signature: NodeSignature, heading: float) -> float:
+    def _scan_p(
+        self,
+        obs: Observation,
+        signature: NodeSignature,
+        heading: float,
+        accept: float | None = None,
+    ) -> float:
         """The scan test's p of the arrival against ``signature`` at ``heading`` (cached with
-        MLDA's): a known move's, or a recognition's."""
+        MLDA's): a known move's, or a recognition's. With ``accept`` the test may stop at the
+        first round whose p exceeds it (:func:`~hsslam.associate.scan.scan_test`); such a p
+        is kept apart, so that no caller asking for the full test reads it, while a test that
+        ran every round is the full one and shared."""
         key = (signature.scan, heading)
         p = self._scans.get(obs.scan, key)
+        if p is None and accept is not None:
+            p = self._accepted.get(obs.scan, key)
         if p is None:
             p = scan_probability(
                 obs.scan,
@@ -456,8 +449,10 @@ class Association:
                 self.range_sigma,
                 sigma_offset=self.sigma_offset,
                 outliers=self.scan_outliers,
+                accept=accept,
             )
-            self._scans.put(obs.scan, key, p)
+            early = accept is not None and p > accept
+            (self._accepted if early else self._scans).put(obs.scan, key, p)
         return p
 
     def _look_alike(self) -> float:
