@@ -206,6 +206,26 @@ class AssociationConfig(_Section):
         (:mod:`hsslam.slam.tracker`). A contradiction
         proves the live set wrong, so the interpretation must be among those dropped; without
         the pool such a run ends ``diverged``. 0 turns it off.
+    reserve_lineages
+        Multi-hypothesis: how many rivals of decisions that every kept hypothesis shares are
+        kept alive beyond ``hypothesis_ratio`` and ``max_hypotheses`` (advanced and scored
+        like the others, one per lineage; :mod:`hsslam.slam.tracker`, Reserve). Where a
+        region is a copy of a mapped one, the hypothesis that takes the copy for a revisit
+        earns each known move of the copy's edges, and the truth falls behind it for as long
+        as the copies agree and is crowded out; kept, it comes back as best once they
+        disagree. 0 (the default) turns it off. Measured with 2 (identical blocks, RNNA, the
+        sweep's seeds): it maps the copy traps right (u = 0.2 seed index 1; u = 0.3 seed
+        indices 1 and 3) but loses as many others (u = 0.2: 9 of 10 as without, seed index 0
+        lost; u = 0.3: 3 of 5 as without, seed indices 0 and 2 lost; ``--root-seed 1``: seed
+        index 0 lost, which the default maps), each a truth crowded out by the bound among
+        variants of recent decisions, which the reserve does not guard, after the reserve
+        changed the run's course; and it costs 1.3x the wall time (commits stop while a
+        reserve lives, so every known move is scored).
+    reserve_ratio
+        Multi-hypothesis: a reserve lineage less likely than the best by more than this
+        factor is dropped (1e100, 230 nats: the truth of a copy trap fell 15 nats behind on
+        the identical blocks at u = 0.2 and 96 on warehouse032 at u = 0.3 before it was best
+        again, kept by an oracle).
     scan_near_miss
         Multi-hypothesis: where places look alike (a look-alike rate above 0), a match that
         passed the odometry and failed the scan test with ``p_scan`` above this fraction of
@@ -309,6 +329,9 @@ class AssociationConfig(_Section):
     max_hypotheses: int = Field(16, ge=1, le=1000)
     # [0, 10 000]: each pruned hypothesis kept holds its pose graph.
     revival_pool: int = Field(64, ge=0, le=10_000)
+    # [0, 100]: each reserve lineage is one more hypothesis advanced at every arrival.
+    reserve_lineages: int = Field(0, ge=0, le=100)
+    reserve_ratio: float = Field(1e100, gt=1.0, le=1e300)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = True
     doubt_unique_scans: bool = False

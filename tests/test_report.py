@@ -41,7 +41,7 @@ NESTED_KEYS = {
         "far_scan_tests", "far_scan_passes", "look_alike", "rejections", "repeat_tests",
         "repeat_passes", "repeat_rate",
     ],
-    "hypotheses": ["max_alive", "forks", "commits", "pruned", "revivals"],
+    "hypotheses": ["max_alive", "forks", "commits", "pruned", "revivals", "reserved", "restored"],
     "calibration": ["dropped_round_trips", "failed_calibrations", "reasons", "drops"],
     "odometry_model": ["E_d", "E_b", "k_r", "k_l"],
     "perception_faults": ["rates", "drawn", "known_moves_wrong"],

@@ -213,6 +213,8 @@ class RunReport:
                 "commits": r.hypotheses.commits,
                 "pruned": dict(r.hypotheses.pruned),
                 "revivals": r.hypotheses.revivals,
+                "reserved": r.hypotheses.reserved,
+                "restored": r.hypotheses.restored,
             },
             **self._robust_summary(),
             "calibrations": [dict(vars(c)) for c in r.calibrations],

@@ -74,6 +74,10 @@ class MapHypothesis:
     #: from such a node may look like the other's neighbour (a continuation, scored by
     #: :class:`~hsslam.associate.novelty.RepeatModel`).
     alias: dict[int, tuple[int, tuple[int, ...]]] = field(default_factory=dict)
+    #: The reserve lineage this interpretation belongs to, or None: the tracker keeps its
+    #: likeliest beyond the ratio and the bound, as a rival of a decision that every kept
+    #: hypothesis shares (:mod:`hsslam.slam.tracker`, Reserve).
+    lineage: int | None = None
 
     @classmethod
     def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
@@ -100,6 +104,7 @@ class MapHypothesis:
             injected=self.injected,
             doubted=self.doubted,
             alias=dict(self.alias),
+            lineage=self.lineage,
         )
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:

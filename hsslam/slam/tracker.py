@@ -9,7 +9,7 @@ so runs are deterministic) and pruned, in this order:
    flagged, the pool of pruned hypotheses is asked first, see Revival; if it has none to
    offer, they are kept: some interpretation must remain);
 2. **ratio**: those less likely than the best by more than ``hypothesis_ratio``;
-3. **bound**: all but the ``max_hypotheses`` best.
+3. **bound**: all but the ``max_hypotheses`` best (and the reserve, see Reserve).
 
 Hypotheses contradicted by topology (a known edge that ends at a node of another degree) and
 closures the chi-square rejects never get here (:mod:`hsslam.slam.stepper`). When one
@@ -29,6 +29,20 @@ way, and what it revives joins them, ranked and pruned with them (the flagged on
 the pool; only a group with a clean survivor is taken, groups that survive flagged go back
 to the pool; so a wrong closure that a known move's scan exposes is undone). Scores stay comparable across commits: a commit's reset is added to an offset that
 the pool's scores are kept against.
+
+Reserve. The ratio and the bound judge a decision by the evidence so far, and where a region
+is a copy of a mapped one that evidence is one-sided for a long time: the hypothesis that takes
+the copy for a revisit earns every known move of the copy's edges (its scan matches, its
+odometry fits a mapped edge) while the truth maps the same places as new ones, and the wrong
+one's variants crowd the truth out (identical blocks, u = 0.2: up to 15 nats behind for 70
+arrivals; warehouse032, u = 0.3: 96 nats behind for 240 arrivals, before the copies disagree and
+the truth is best again). So beyond the ratio and the bound, up to ``reserve_lineages``
+rivals of decisions that every kept hypothesis shares are kept: a dropped hypothesis whose
+departure (the latest arrival it shares with any kept one, :func:`divergence`) is older than the
+kept ones' common ancestor, the earliest departures first, one for each. Each starts a reserve
+lineage: advanced and scored like the others, its likeliest descendant stays until the lineage
+is contradicted or flagged, falls ``reserve_ratio`` behind the best, or has a descendant kept
+within the ratio and the bound (then it is an ordinary hypothesis again).
 
 A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
 the pool as it was before that move, so that a revival replays the move unforced.
@@ -66,6 +80,9 @@ class HypothesisStats:
     pruned: dict[str, int] = field(default_factory=dict)
     #: Times every live hypothesis was contradicted and pruned ones were revived.
     revivals: int = 0
+    #: Rivals taken into the reserve, and reserve lineages kept on their merits again.
+    reserved: int = 0
+    restored: int = 0
 
 
 @dataclass(frozen=True)
@@ -108,6 +125,13 @@ class HypothesisTracker:
         self._first_move = 0  # index of self._moves[0]
         self._offset = 0.0  # the scores taken out by commits
         self._unique = False  # whether scans were shown unique after the previous step
+        self.reserve_slots = config.association.reserve_lineages
+        self.log_reserve = math.log(config.association.reserve_ratio)
+        self._lineages = 0  # reserve lineages numbered so far
+        #: Rivals taken into the reserve, and reserve lineages kept on their merits again
+        #: (within the ratio and the bound).
+        self.reserved = 0
+        self.restored = 0
         #: The hypotheses the latest step dropped, each with why (a reason of
         #: :data:`PRUNE_REASONS`; a closure rejected in a fork made for it drops no
         #: hypothesis that lived).
@@ -289,18 +313,67 @@ class HypothesisTracker:
                     self.dropped.append((h, h.flag))
             ranked = clean
         floor = ranked[0][0].score - self.log_ratio
-        kept = [c for c in ranked if c[0].score >= floor]
-        dropped.extend(h for h, _ in ranked if h.score < floor)
-        self.dropped.extend((h, "ratio") for h, _ in ranked if h.score < floor)
-        pruned["ratio"] += len(ranked) - len(kept)
-        pruned["bound"] += max(0, len(kept) - self.bound)
-        dropped.extend(h for h, _ in kept[self.bound :])
-        self.dropped.extend((h, "bound") for h, _ in kept[self.bound :])
+        within = [c for c in ranked if c[0].score >= floor]
+        kept = within[: self.bound]
+        reserve = self._reserve(ranked, kept)
+        keep = {id(h) for h, _ in kept} | {id(h) for h, _ in reserve}
+        for h, _ in ranked:
+            if id(h) not in keep:
+                why = "ratio" if h.score < floor else "bound"
+                pruned[why] += 1
+                dropped.append(h)
+                self.dropped.append((h, why))
         if bury is not None and self._keep_pool:
             # Worst first, so that the pool's bound drops the least likely of a step.
             dropped.sort(key=lambda h: h.score)
             self._pool.extend(_Grave(bury, h, h.score + self._offset) for h in dropped)
-        return kept[: self.bound]
+        return kept + reserve
+
+    def _reserve(
+        self, ranked: list[tuple[MapHypothesis, int]], kept: list[tuple[MapHypothesis, int]]
+    ) -> list[tuple[MapHypothesis, int]]:
+        """The reserve kept beside ``kept`` (see the module docstring), taken from ``ranked``
+        (best first)."""
+        if self.reserve_slots == 0 or not kept:
+            return []
+        best = kept[0][0]
+        held = {h.lineage for h, _ in kept} - {None}
+        self.restored += len(held)
+        for h, _ in kept:  # kept on its merits: an ordinary hypothesis again
+            h.lineage = None
+        ids = {id(h) for h, _ in kept}
+        limit = best.score - self.log_reserve
+        rest = [c for c in ranked if id(c[0]) not in ids and c[0].score >= limit]
+        out: list[tuple[MapHypothesis, int]] = []
+        lineages: set[int] = set()
+        for c in rest:  # the likeliest of each reserve lineage not kept on its merits
+            lineage = c[0].lineage
+            if lineage is not None and lineage not in held and lineage not in lineages:
+                lineages.add(lineage)
+                out.append(c)
+        free = self.reserve_slots - len(out)
+        if free > 0:
+            # The kept ones' common ancestor: rivals departed from every kept one before it.
+            shared = min((divergence(h, best) for h, _ in kept[1:]), default=len(best.arrivals))
+
+            def departure(h: MapHypothesis) -> int:
+                return max(divergence(h, k) for k, _ in kept)
+
+            departures = [(departure(h), n) for n, (h, _) in enumerate(rest) if h.lineage is None]
+            taken = {departure(h) for h, _ in out}
+            for left, n in sorted(departures):  # the earliest first, one each
+                if free == 0 or left >= shared:
+                    break
+                if left in taken:
+                    continue
+                taken.add(left)
+                rest[n][0].lineage = self._lineages
+                self._lineages += 1
+                self.reserved += 1
+                out.append(rest[n])
+                free -= 1
+        out.sort(key=lambda c: -c[0].score)
+        return out[: self.reserve_slots]
 
     def _forget(self) -> None:
         """Drop the moves no pooled hypothesis needs for a replay."""
@@ -315,8 +388,28 @@ class HypothesisTracker:
         """The counts so far."""
         pruned = {k: int(self.stepper.pruned.get(k, 0)) for k in PRUNE_REASONS}
         return HypothesisStats(
-            self.max_alive, self.stepper.forks, self.commits, pruned, self.revivals
+            self.max_alive,
+            self.stepper.forks,
+            self.commits,
+            pruned,
+            self.revivals,
+            self.reserved,
+            self.restored,
         )
 
 
-__all__ = ["PRUNE_REASONS", "HypothesisStats", "HypothesisTracker"]
+def divergence(a: MapHypothesis, b: MapHypothesis) -> int:
+    """How many arrivals ``a`` and ``b`` share from the start: the index of the arrival at
+    which they were forked apart (their common ancestor's arrival records are the same
+    objects; a fork's later ones are its own), found by bisection."""
+    lo, hi = 0, min(len(a.arrivals), len(b.arrivals))
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a.arrivals[mid] is b.arrivals[mid]:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+__all__ = ["PRUNE_REASONS", "HypothesisStats", "HypothesisTracker", "divergence"]
