@@ -56,7 +56,11 @@ def test_divergence_is_the_arrival_of_the_fork(plan):
     for a in hyps:
         for b in hyps:
             shared = next(
-                (i for i, (x, y) in enumerate(zip(a.arrivals, b.arrivals)) if x is not y),
+                (
+                    i
+                    for i, (x, y) in enumerate(zip(a.arrivals, b.arrivals, strict=False))
+                    if x is not y
+                ),
                 min(len(a.arrivals), len(b.arrivals)),
             )
             assert divergence(a, b) == shared == divergence(b, a)
@@ -136,7 +140,7 @@ def test_the_reserve_keeps_the_rival_of_a_shared_decision_until_it_is_best_again
 
 def test_a_reserve_lineage_is_dropped_past_the_reserve_ratio():
     # e^20: T is 17 nats behind at move 4 and 21 at move 5, where it leaves.
-    tracker, labels = _run(
+    _, labels = _run(
         COPY_TRAP, 12, max_hypotheses=2, reserve_lineages=1, reserve_ratio=float(np.exp(20.0))
     )
     assert ("T", True) in labels[4] and all(label == "B" for label, _ in labels[5])
@@ -153,5 +157,5 @@ def test_only_rivals_of_a_decision_every_kept_one_shares_are_reserved():
         ("A", 1): [("A1", 0.0), ("A2", -0.1), ("A3", -0.2)],
         ("B", 1): [("B1", 0.0), ("B2", -0.1)],
     }
-    tracker, labels = _run(script, 2, max_hypotheses=2, reserve_lineages=2)
+    _, labels = _run(script, 2, max_hypotheses=2, reserve_lineages=2)
     assert labels[1] == [("A1", False), ("A2", False), ("B1", True)]
