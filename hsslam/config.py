@@ -213,19 +213,21 @@ class AssociationConfig(_Section):
         region is a copy of a mapped one, the hypothesis that takes the copy for a revisit
         earns each known move of the copy's edges, and the truth falls behind it for as long
         as the copies agree and is crowded out; kept, it comes back as best once they
-        disagree. 0 (the default) turns it off. Measured with 2 (identical blocks, RNNA, the
-        sweep's seeds): it maps the copy traps right (u = 0.2 seed index 1; u = 0.3 seed
-        indices 1 and 3) but loses as many others (u = 0.2: 9 of 10 as without, seed index 0
-        lost; u = 0.3: 3 of 5 as without, seed indices 0 and 2 lost; ``--root-seed 1``: seed
-        index 0 lost, which the default maps), each a truth crowded out by the bound among
-        variants of recent decisions, which the reserve does not guard, after the reserve
-        changed the run's course; and it costs 1.3x the wall time (commits stop while a
-        reserve lives, so every known move is scored).
+        disagree. 1 (0 turns it off): identical blocks at u = 0.2 map right on 10 of 10 of
+        the sweep's seeds and 10 of 10 with ``--root-seed 1`` (9 and 9 with 0: the copy traps
+        of seed index 1 and of ``--root-seed 1``'s seed index 7 are mended), at 1.1x the wall
+        time. With 2 and ``reserve_ratio`` 1e100 the copy traps were mended but as many runs
+        lost (9 of 10; at u = 0.3 3 of 5 as with 0, two other seeds): old rivals held their
+        slots for hundreds of arrivals, the runs' course changed, and each new loss was a
+        truth crowded out by the bound among variants of recent decisions, 4.1 nats behind.
     reserve_ratio
         Multi-hypothesis: a reserve lineage less likely than the best by more than this
-        factor is dropped (1e100, 230 nats: the truth of a copy trap fell 15 nats behind on
-        the identical blocks at u = 0.2 and 96 on warehouse032 at u = 0.3 before it was best
-        again, kept by an oracle).
+        factor is dropped. 1e8 (18.4 nats, 100 times ``hypothesis_ratio``): kept by an oracle
+        (a script that never dropped it), the truth of the copy trap on the identical blocks
+        at u = 0.2 fell at most 15 nats behind before it was best again; a rival that is
+        wrong falls further within a few arrivals and leaves (with 1e100 one stayed 400
+        arrivals, 215 nats behind). (On warehouse032 at u = 0.3 the oracle's truth fell 96
+        nats behind: beyond this ratio, and not mended.)
     scan_near_miss
         Multi-hypothesis: where places look alike (a look-alike rate above 0), a match that
         passed the odometry and failed the scan test with ``p_scan`` above this fraction of
@@ -330,8 +332,8 @@ class AssociationConfig(_Section):
     # [0, 10 000]: each pruned hypothesis kept holds its pose graph.
     revival_pool: int = Field(64, ge=0, le=10_000)
     # [0, 100]: each reserve lineage is one more hypothesis advanced at every arrival.
-    reserve_lineages: int = Field(0, ge=0, le=100)
-    reserve_ratio: float = Field(1e100, gt=1.0, le=1e300)
+    reserve_lineages: int = Field(1, ge=0, le=100)
+    reserve_ratio: float = Field(1e8, gt=1.0, le=1e300)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = True
     doubt_unique_scans: bool = False

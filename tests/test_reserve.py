@@ -124,7 +124,7 @@ def test_without_a_reserve_the_bound_crowds_the_truth_out():
 
 
 def test_the_reserve_keeps_the_rival_of_a_shared_decision_until_it_is_best_again():
-    tracker, labels = _run(COPY_TRAP, 12, max_hypotheses=2, reserve_lineages=1)
+    tracker, labels = _run(COPY_TRAP, 12, max_hypotheses=2, reserve_lineages=1, reserve_ratio=1e100)
     # Move 1: the bound keeps two B variants, T is the rival of their shared decision.
     assert labels[1] == [("B", False), ("B", False), ("T", True)]
     # T falls 4 nats a move behind (21 at move 5, past the ratio's 13.8) and is kept.

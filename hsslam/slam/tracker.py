@@ -37,12 +37,14 @@ odometry fits a mapped edge) while the truth maps the same places as new ones, a
 one's variants crowd the truth out (identical blocks, u = 0.2: up to 15 nats behind for 70
 arrivals; warehouse032, u = 0.3: 96 nats behind for 240 arrivals, before the copies disagree and
 the truth is best again). So beyond the ratio and the bound, up to ``reserve_lineages``
-rivals of decisions that every kept hypothesis shares are kept: a dropped hypothesis whose
-departure (the latest arrival it shares with any kept one, :func:`divergence`) is older than the
-kept ones' common ancestor, the earliest departures first, one for each. Each starts a reserve
-lineage: advanced and scored like the others, its likeliest descendant stays until the lineage
-is contradicted or flagged, falls ``reserve_ratio`` behind the best, or has a descendant kept
-within the ratio and the bound (then it is an ordinary hypothesis again).
+rivals of decisions that every kept hypothesis shares are kept (1 by default): a dropped
+hypothesis whose departure (the latest arrival it shares with any kept one, :func:`divergence`)
+is older than the kept ones' common ancestor, the earliest departures first, one for each.
+Each starts a reserve lineage: advanced and scored like the others, its likeliest descendant
+stays until the lineage is contradicted or flagged, falls ``reserve_ratio`` (1e8) behind the
+best, or has a descendant kept within the ratio and the bound (then it is an ordinary
+hypothesis again). A reserve that lives keeps a lone best from being committed, so its known
+moves are scored.
 
 A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
 the pool as it was before that move, so that a revival replays the move unforced.
