@@ -213,13 +213,16 @@ class AssociationConfig(_Section):
         region is a copy of a mapped one, the hypothesis that takes the copy for a revisit
         earns each known move of the copy's edges, and the truth falls behind it for as long
         as the copies agree and is crowded out; kept, it comes back as best once they
-        disagree. 1 (0 turns it off): identical blocks at u = 0.2 map right on 10 of 10 of
-        the sweep's seeds and 10 of 10 with ``--root-seed 1`` (9 and 9 with 0: the copy traps
-        of seed index 1 and of ``--root-seed 1``'s seed index 7 are mended), at 1.1x the wall
-        time. With 2 and ``reserve_ratio`` 1e100 the copy traps were mended but as many runs
-        lost (9 of 10; at u = 0.3 3 of 5 as with 0, two other seeds): old rivals held their
-        slots for hundreds of arrivals, the runs' course changed, and each new loss was a
-        truth crowded out by the bound among variants of recent decisions, 4.1 nats behind.
+        disagree. 0 (the default) turns it off. With 1: identical blocks at u = 0.2 map
+        right on 10 of 10 of the sweep's seeds and 10 of 10 with ``--root-seed 1`` (9 and 9
+        with 0: the copy traps of seed index 1 and of ``--root-seed 1``'s seed index 7 are
+        mended), at 1.1x the wall time; but warehouse032 at u = 0.2 maps 2 of 3 (seed index 2
+        lost, 54.7 % right; 3 of 3 with 0) and identical blocks at u = 0.3 lose seed indices
+        0 and 2 (right with 0), so it is not the default. With 2 and ``reserve_ratio`` 1e100
+        the copy traps were mended but as many runs lost (9 of 10; at u = 0.3 3 of 5 as
+        with 0, two other seeds): old rivals held their slots for hundreds of arrivals, the
+        runs' course changed, and each new loss was a truth crowded out by the bound among
+        variants of recent decisions, 4.1 nats behind.
     reserve_ratio
         Multi-hypothesis: a reserve lineage less likely than the best by more than this
         factor is dropped. 1e8 (18.4 nats, 100 times ``hypothesis_ratio``): kept by an oracle
@@ -332,7 +335,7 @@ class AssociationConfig(_Section):
     # [0, 10 000]: each pruned hypothesis kept holds its pose graph.
     revival_pool: int = Field(64, ge=0, le=10_000)
     # [0, 100]: each reserve lineage is one more hypothesis advanced at every arrival.
-    reserve_lineages: int = Field(1, ge=0, le=100)
+    reserve_lineages: int = Field(0, ge=0, le=100)
     reserve_ratio: float = Field(1e8, gt=1.0, le=1e300)
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = True

@@ -791,8 +791,9 @@ def test_a_100_node_world_at_u_02_is_mapped_right():
 @pytest.mark.parametrize(
     ("association", "arrivals", "forks", "alive", "chain"),
     [
-        ({}, 424, 655, 17, (11, 5)),
-        ({"repeat_credit": True, "max_hypotheses": 24}, 454, 842, 25, (14, 6)),
+        ({}, 465, 356, 16, (18, 9)),
+        ({"repeat_credit": True, "max_hypotheses": 24}, 457, 479, 24, (16, 7)),
+        ({"reserve_lineages": 1}, 424, 655, 17, (11, 5)),
     ],
 )
 def test_an_identical_block_world_at_u_02_keeps_its_decisions(

@@ -37,7 +37,7 @@ odometry fits a mapped edge) while the truth maps the same places as new ones, a
 one's variants crowd the truth out (identical blocks, u = 0.2: up to 15 nats behind for 70
 arrivals; warehouse032, u = 0.3: 96 nats behind for 240 arrivals, before the copies disagree and
 the truth is best again). So beyond the ratio and the bound, up to ``reserve_lineages``
-rivals of decisions that every kept hypothesis shares are kept (1 by default): a dropped
+rivals of decisions that every kept hypothesis shares are kept (0 by default: off): a dropped
 hypothesis whose departure (the latest arrival it shares with any kept one, :func:`divergence`)
 is older than the kept ones' common ancestor, the earliest departures first, one for each.
 Each starts a reserve lineage: advanced and scored like the others, its likeliest descendant
