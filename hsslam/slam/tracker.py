@@ -285,6 +285,7 @@ class HypothesisTracker:
                 group.append(self._pool.pop())
             for g in group:
                 g.hypothesis.score = g.score - self._offset
+                g.hypothesis.lineage = None  # a revived one is judged afresh, no reserve
             alive = sorted((g.hypothesis for g in group), key=lambda h: -h.score)
             kept: list[tuple[MapHypothesis, int]] = [(h, 0) for h in alive]
             for k in range(start + 1, move + 1):
