@@ -4,8 +4,6 @@ of two hypotheses found on their shared arrival records."""
 
 from __future__ import annotations
 
-from collections import Counter
-
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
@@ -17,7 +15,7 @@ from hsslam.records import Arrival
 from hsslam.slam import MapHypothesis
 from hsslam.slam.tracker import HypothesisTracker, divergence
 
-from .test_slam_parts import ANGLES_B, ODO_COV, obs, traversal
+from .test_slam_parts import ANGLES_B, ODO_COV, _Story, obs, traversal
 
 
 def _root() -> MapHypothesis:
@@ -67,35 +65,20 @@ def test_divergence_is_the_arrival_of_the_fork(plan):
     assert divergence(hyps[0], hyps[0]) == steps
 
 
-class _Story:
-    """A stepper that follows a script ``(label, move) -> [(child label, score added)]``
-    and, unlike the one in ``test_slam_parts``, records an arrival on every child, so that
+class _Recording(_Story):
+    """``test_slam_parts``' scripted stepper, recording an arrival on every child, so that
     hypotheses have fork points (:func:`divergence`)."""
 
-    def __init__(self, script):
-        self.script = script
-        self.pruned: Counter[str] = Counter()
-        self.forks = 0
-        self.superseded = []
-        self.last_contradiction = "scripted"
-        self.scans_unique = False
-
-    def settle_far(self, look_alike):
-        pass
-
     def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
-        out = []
-        for label, delta in self.script.get((h.label, t.step), self.script.get(h.label, [])):
-            c = h.fork()
-            c.label, c.score = label, h.score + delta
+        out = super().advance(h, t, odo, cov, several=several, record=record, live=live)
+        for c in out:
             c.arrivals.append(Arrival(t.step, True, "new", t.step))
-            out.append(c)
         return out
 
 
 def _run(script, moves, **association):
     tracker = HypothesisTracker(
-        SLAMConfig().with_overrides(association=association), _Story(script), _root()
+        SLAMConfig().with_overrides(association=association), _Recording(script), _root()
     )
     labels = []
     for k in range(moves):
@@ -108,13 +91,10 @@ def _run(script, moves, **association):
 # revisit, 1 nat ahead). B's lineage then gains 4 nats a move over T (its known moves) and
 # forks two variants a move, which fill the bound of 2; on moves 6-11 B's known moves fail
 # (the copies disagree): B loses 10 a move.
-COPY_TRAP = {
-    ("root", 0): [("T", -1.0), ("B", 0.0)],
-    "T": [("T", 0.0)],
-    "B": [("B", 4.0), ("B", 3.5)],
-}
-for _m in range(6, 12):
-    COPY_TRAP[("B", _m)] = [("B", -10.0), ("B", -10.5)]
+COPY_TRAP = {("root", 0): [("T", -1.0), ("B", 0.0)]}
+for _m in range(1, 12):
+    COPY_TRAP[("T", _m)] = [("T", 0.0)]
+    COPY_TRAP[("B", _m)] = [("B", 4.0), ("B", 3.5)] if _m < 6 else [("B", -10.0), ("B", -10.5)]
 
 
 def test_without_a_reserve_the_bound_crowds_the_truth_out():

@@ -236,7 +236,7 @@ def test_new_place_test_changes_nothing_where_scans_are_unique(small_run):
     look-alike rate stays 0 and the run is the same without the new-place test. (Without it
     no far scan test shows scans unique, so the first arrivals' doubted alternatives live
     longer; the tracker's reserve then keeps one of them and the route differs by three
-    arrivals, the map still right: compared with the reserve off.)"""
+    arrivals, the map still right: compared with the reserve off, the default.)"""
     place = small_run.summary["new_place_test"]
     assert place["far_scan_tests"] > 20 and place["far_scan_passes"] == 0
     assert place["look_alike"] == 0.0 and place["rejections"] == 0
@@ -251,12 +251,11 @@ def test_new_place_test_changes_nothing_where_scans_are_unique(small_run):
             out=None,
             progress=False,
         )
-        for test, reserve in ((False, 0), (True, 0), (False, 1))
+        for test, reserve in ((False, 0), (False, 1))
     ]
-    off, on, off_reserve = runs
+    off, off_reserve = runs
     assert off.summary["new_place_test"]["far_scan_tests"] == 0
-    assert [a.map_node for a in on.slam.arrivals] == [a.map_node for a in small_run.slam.arrivals]
-    assert [a.map_node for a in off.slam.arrivals] == [a.map_node for a in on.slam.arrivals]
+    assert [a.map_node for a in off.slam.arrivals] == [a.map_node for a in small_run.slam.arrivals]
     assert off_reserve.summary["map_correct"] and off_reserve.summary["success_rate"] == 1.0
 
 

@@ -375,8 +375,9 @@ class HypothesisTracker:
                 self.reserved += 1
                 out.append(rest[n])
                 free -= 1
+        # Never more than the slots: new rivals fill free ones, a lineage keeps one each.
         out.sort(key=lambda c: -c[0].score)
-        return out[: self.reserve_slots]
+        return out
 
     def _forget(self) -> None:
         """Drop the moves no pooled hypothesis needs for a replay."""
