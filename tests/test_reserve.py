@@ -69,7 +69,7 @@ class _Recording(_Story):
     """``test_slam_parts``' scripted stepper, recording an arrival on every child, so that
     hypotheses have fork points (:func:`divergence`)."""
 
-    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
+    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None):
         out = super().advance(h, t, odo, cov, several=several, record=record, live=live)
         for c in out:
             c.arrivals.append(Arrival(t.step, True, "new", t.step))
@@ -139,3 +139,21 @@ def test_only_rivals_of_a_decision_every_kept_one_shares_are_reserved():
     }
     _, labels = _run(script, 2, max_hypotheses=2, reserve_lineages=2)
     assert labels[1] == [("A1", False), ("A2", False), ("B1", True)]
+
+
+def test_a_reserve_changes_no_decision_of_the_kept_ones():
+    """The bound of 1 keeps B; T, the rival of B's decision at move 0, is reserved. At move
+    1 B's known move falls outside the gate (flagged ``chi2``) and T's is clean: the flag
+    does not drop a lone kept hypothesis for its reserve (without the reserve nothing would
+    have been checked), and B is committed (score 0) with T kept at its distance."""
+    script = {
+        ("root", 0): [("T", -1.0), ("B", 0.0)],
+        ("T", 1): [("T", -0.5)],
+        ("B", 1): [("B", 0.0, "chi2")],
+    }
+    tracker, labels = _run(script, 2, max_hypotheses=1, reserve_lineages=1)
+    assert labels[0] == [("B", False), ("T", True)]
+    assert labels[1] == [("B", False), ("T", True)]
+    assert [h.score for h in tracker.alive] == [0.0, -1.5]
+    assert tracker.ordinary == tracker.alive[:1]
+    assert tracker.stats().pruned["chi2"] == 0

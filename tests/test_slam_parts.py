@@ -561,7 +561,7 @@ class _Scripted:
     def settle_far(self, look_alike):
         pass
 
-    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
+    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None):
         if not record:
             return []
         out = []
@@ -621,7 +621,7 @@ class _Story:
     def settle_far(self, look_alike):
         pass
 
-    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
+    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None):
         out = []
         self.scans_unique = self.unique_from is not None and t.step >= self.unique_from
         for label, delta, *flag in self.script[(h.label, t.step)]:
@@ -727,7 +727,9 @@ def test_a_hypothesis_a_forced_closure_replaced_is_pooled_as_before_the_move():
     pruned by the move before, so that a revival replays the forced move itself."""
 
     class _Forcing(_Story):
-        def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True):
+        def advance(
+            self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None
+        ):
             if live and t.step == 1:
                 self.superseded.append(h)
                 c = h.fork()
@@ -793,7 +795,7 @@ def test_a_100_node_world_at_u_02_is_mapped_right():
     [
         ({}, 465, 356, 16, (18, 9)),
         ({"repeat_credit": True, "max_hypotheses": 24}, 457, 479, 24, (16, 7)),
-        ({"reserve_lineages": 1}, 424, 655, 17, (11, 5)),
+        ({"reserve_lineages": 1}, 465, 393, 17, (18, 9)),
     ],
 )
 def test_an_identical_block_world_at_u_02_keeps_its_decisions(
@@ -804,7 +806,9 @@ def test_an_identical_block_world_at_u_02_keeps_its_decisions(
     them (one did, unnoticed, two stops back). This world (60 GVG nodes, the hook's) is cheap
     enough to pin: the arrival and fork counts move with any decision. The defaults, and the
     repeat credit with 24 alive. The repeat rate's chain tests are made either way (they say
-    how much the world repeats); only with ``repeat_credit`` do they score."""
+    how much the world repeats); only with ``repeat_credit`` do they score. The reserve
+    changes no decision here (the defaults' arrivals and chain tests; its forks are counted
+    too)."""
     config = SLAMConfig().with_overrides(association=association)
     r = run(
         WorldSpec(size_m=1500, nodes=60, seed=7, blocks="identical"),

@@ -127,14 +127,19 @@ class HypothesisStepper:
         record: bool,
         log_edge: float | None = None,
         live: bool = True,
+        rivals: bool | None = None,
     ) -> list[MapHypothesis]:
         """The hypotheses ``h`` becomes: itself, several forks, or none (contradicted).
         ``several``: other hypotheses are alive; ``record``: this is the best one, whose
         scan tests against certainly different places teach the look-alike rate;
         ``log_edge``: the edge prior's density of the odometry (scores a new place);
-        ``live``: the traversal as it comes (not a revived hypothesis' replay of it)."""
+        ``live``: the traversal as it comes (not a revived hypothesis' replay of it);
+        ``rivals``: whether a known move outside the gate flags ``h`` (default: ``several``;
+        the tracker says no for an ordinary hypothesis whose only rivals are its reserve, so
+        that the reserve changes no decision of the others)."""
         depart = (h.visit.node, h.visit.slot_of[t.slot])
-        out, decision = self._advance(h, t, odo, cov, several, record, log_edge, live)
+        flag = several if rivals is None else rivals
+        out, decision = self._advance(h, t, odo, cov, several, record, log_edge, live, flag)
         if record:
             self._chain_tests(h, t, out, decision, depart)
         return out
@@ -149,6 +154,7 @@ class HypothesisStepper:
         record: bool,
         log_edge: float | None,
         live: bool,
+        flag: bool,
     ) -> tuple[list[MapHypothesis], Decision | None]:
         """:meth:`advance`, and MLDA's decision of an exploring arrival (None for a known
         move)."""
@@ -156,7 +162,8 @@ class HypothesisStepper:
         depart_slot = visit.slot_of[t.slot]
         known = h.belief.neighbour(visit.node, depart_slot)
         if known is not None:
-            out = self._known(h, _Move(t, visit, depart_slot, odo, cov, log_edge), known, several)
+            move = _Move(t, visit, depart_slot, odo, cov, log_edge)
+            out = self._known(h, move, known, several, flag)
             if self.robust is not None:
                 self.robust.known(h, t, odo, cov)
             return out, None
@@ -246,6 +253,7 @@ class HypothesisStepper:
         m: _Move,
         known: tuple[int, int],
         several: bool,
+        flag: bool,
     ) -> list[MapHypothesis]:
         t = m.t
         node, entry = known
@@ -276,7 +284,7 @@ class HypothesisStepper:
                 self.forks += len(alternatives)
             if several or alternatives:
                 h.score += self._known_score(h, m, node, alignment, gate)
-                if gate.p_value <= cfg.gamma_o:
+                if gate.p_value <= cfg.gamma_o and (flag or alternatives):
                     h.flag = "chi2"
         if (
             cfg.multi_hypothesis

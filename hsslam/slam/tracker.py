@@ -43,8 +43,14 @@ is older than the kept ones' common ancestor, the earliest departures first, one
 Each starts a reserve lineage: advanced and scored like the others, its likeliest descendant
 stays until the lineage is contradicted or flagged, falls ``reserve_ratio`` (1e8) behind the
 best, or has a descendant kept within the ratio and the bound (then it is an ordinary
-hypothesis again). A reserve that lives keeps a lone best from being committed, so its known
-moves are scored.
+hypothesis again). The reserve changes no decision of the ordinary hypotheses: a reserved
+rival does not count as the clean one beside which a flag drops them, nor against a commit
+(a lone ordinary hypothesis is committed, the reserve kept at its distance), nor as the
+runner-up that separating moves drive against; only the known moves of a lone best are
+scored (not gated) while a reserve lives, to compare the two. (A first version let the
+reserve count: a lone best's known move outside the gate then dropped it for the reserve,
+and the separating moves chased the reserve; on the hook's 60-node identical world the run
+took 424 arrivals instead of 465, now the defaults' 465, decision for decision.)
 
 A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
 the pool as it was before that move, so that a revival replays the move unforced.
@@ -144,6 +150,11 @@ class HypothesisTracker:
         """The likeliest hypothesis (the one the exploration plans on)."""
         return self.alive[0]
 
+    @property
+    def ordinary(self) -> list[MapHypothesis]:
+        """The live hypotheses but the reserve (the ones kept on their merits)."""
+        return [h for h in self.alive if h.lineage is None]
+
     def step(
         self, t: Traversal, odo: np.ndarray, cov: np.ndarray, log_edge: float | None = None
     ) -> None:
@@ -155,7 +166,7 @@ class HypothesisTracker:
         self.dropped = []
         if self._keep_pool:
             self._moves.append(m)
-        several = len(self.alive) > 1
+        several = len(self.ordinary) > 1
         kept, born = self._next(self.alive, m, record=True, bury=move, live=True)
         self.revived = not kept
         if not kept:
@@ -167,7 +178,7 @@ class HypothesisTracker:
                 )
             self.revivals += 1
             born = len(kept)
-        elif all(h.flag is not None for h, _ in kept):
+        elif all(h.flag is not None for h, _ in kept if h.lineage is None):
             revived = self._revive(move, clean=True)
             if revived:
                 self.revived = True
@@ -180,10 +191,12 @@ class HypothesisTracker:
             kept[0][0].strategy.reset()
         self.alive = [h for h, _ in kept]
         self.max_alive = max(self.max_alive, len(self.alive))
-        if len(self.alive) == 1:
+        if len(self.ordinary) == 1:  # committed (a reserve beside it keeps its distance)
             self.commits += int(several or born > 1)
-            self._offset += self.alive[0].score
-            self.alive[0].score = 0.0
+            top = self.alive[0].score
+            self._offset += top
+            for h in self.alive:
+                h.score -= top
         self._forget()
 
     def _next(
@@ -200,6 +213,7 @@ class HypothesisTracker:
         ``record``: the best one's far scan tests teach the look-alike rate; ``bury``: see
         :meth:`_prune`; ``live``: the move as it comes, not a revival's replay."""
         several = len(alive) > 1
+        rivals = sum(h.lineage is None for h in alive) > 1
         children: list[tuple[MapHypothesis, int]] = []
         for rank, h in enumerate(alive):
             h.flag = None
@@ -212,6 +226,7 @@ class HypothesisTracker:
                 record=record and rank == 0,
                 log_edge=m.log_edge,
                 live=live,
+                rivals=rivals or h.lineage is not None,
             )
             if not kids:
                 self.dropped.append((h, "topology"))
@@ -307,14 +322,22 @@ class HypothesisTracker:
         as pruned by move ``bury`` (``None``: not kept)."""
         pruned = self.stepper.pruned
         dropped: list[MapHypothesis] = []
+        # A flag drops a hypothesis beside a clean one; a reserve lineage's clean hypothesis
+        # does not count against an ordinary one (the reserve changes no other decision).
         clean = [c for c in ranked if c[0].flag is None]
-        if clean and len(clean) < len(ranked):
-            for h, _ in ranked:
-                if h.flag is not None:
-                    pruned[h.flag] += 1
-                    dropped.append(h)
-                    self.dropped.append((h, h.flag))
-            ranked = clean
+        if any(h.lineage is None for h, _ in clean):
+            flagged = [h for h, _ in ranked if h.flag is not None]
+        else:
+            flagged = [h for h, _ in ranked if h.flag is not None and h.lineage is not None]
+            if len(flagged) == len(ranked):
+                flagged = []
+        if flagged:
+            for h in flagged:
+                pruned[h.flag] += 1
+                dropped.append(h)
+                self.dropped.append((h, h.flag))
+            gone = {id(h) for h in flagged}
+            ranked = [c for c in ranked if id(c[0]) not in gone]
         floor = ranked[0][0].score - self.log_ratio
         within = [c for c in ranked if c[0].score >= floor]
         kept = within[: self.bound]
