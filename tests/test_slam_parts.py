@@ -795,7 +795,7 @@ def test_a_100_node_world_at_u_02_is_mapped_right():
     [
         ({}, 465, 356, 16, (18, 9)),
         ({"repeat_credit": True, "max_hypotheses": 24}, 457, 479, 24, (16, 7)),
-        ({"reserve_lineages": 1}, 465, 393, 17, (18, 9)),
+        ({"reserve_lineages": 1}, 424, 655, 17, (11, 5)),
     ],
 )
 def test_an_identical_block_world_at_u_02_keeps_its_decisions(
@@ -806,9 +806,9 @@ def test_an_identical_block_world_at_u_02_keeps_its_decisions(
     them (one did, unnoticed, two stops back). This world (60 GVG nodes, the hook's) is cheap
     enough to pin: the arrival and fork counts move with any decision. The defaults, and the
     repeat credit with 24 alive. The repeat rate's chain tests are made either way (they say
-    how much the world repeats); only with ``repeat_credit`` do they score. The reserve
-    changes no decision here (the defaults' arrivals and chain tests; its forks are counted
-    too)."""
+    how much the world repeats); only with ``repeat_credit`` do they score. With the reserve
+    the separating moves drive against it, which changes the course (without them the
+    defaults' 465 arrivals and chain tests)."""
     config = SLAMConfig().with_overrides(association=association)
     r = run(
         WorldSpec(size_m=1500, nodes=60, seed=7, blocks="identical"),

@@ -142,7 +142,7 @@ class HSSLAM:
         exploration is complete (live runs only; a replay follows the recorded moves)."""
         h = self.best
         visit = self._visit()
-        slot = self.separation.next_slot(self.hypotheses.ordinary)
+        slot = self.separation.next_slot(self.hypotheses.alive)
         if slot is None:
             slot = h.strategy.next_move(h.belief, visit.node, h.arrived_via)
         return None if slot is None else visit.slot_of.index(slot)

@@ -43,14 +43,17 @@ is older than the kept ones' common ancestor, the earliest departures first, one
 Each starts a reserve lineage: advanced and scored like the others, its likeliest descendant
 stays until the lineage is contradicted or flagged, falls ``reserve_ratio`` (1e8) behind the
 best, or has a descendant kept within the ratio and the bound (then it is an ordinary
-hypothesis again). The reserve changes no decision of the ordinary hypotheses: a reserved
-rival does not count as the clean one beside which a flag drops them, nor against a commit
-(a lone ordinary hypothesis is committed, the reserve kept at its distance), nor as the
-runner-up that separating moves drive against; only the known moves of a lone best are
-scored (not gated) while a reserve lives, to compare the two. (A first version let the
-reserve count: a lone best's known move outside the gate then dropped it for the reserve,
-and the separating moves chased the reserve; on the hook's 60-node identical world the run
-took 424 arrivals instead of 465, now the defaults' 465, decision for decision.)
+hypothesis again). The reserve is tested, not trusted: when it is the runner-up the
+separating moves drive where it and the best disagree (:mod:`hsslam.slam.separation`), so a
+reserve lineage is refuted or restored within a few moves instead of holding its slot. It
+changes no decision of the ordinary hypotheses otherwise: a reserved rival does not count as
+the clean one beside which a flag drops them, nor against a commit (a lone ordinary
+hypothesis is committed, the reserve kept at its distance); the known moves of a lone best
+are scored (not gated) while a reserve lives, to compare the two. (A first version let the
+reserve count for flags and commits: a lone best's known move outside the gate then dropped
+it for the reserve. Without the separating moves against it, the copy trap of identical
+blocks u = 0.2, sweep seed index 1, was lost again: its slot was held by an older rival 13.9
+nats behind, and the trap's truth, departed at 1015, was dropped by the bound at 1033.)
 
 A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
 the pool as it was before that move, so that a revival replays the move unforced.
