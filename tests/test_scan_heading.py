@@ -12,11 +12,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hsslam.associate.scan import HEADING_STEPS, HEADING_WINDOW, heading_start, scan_test
+from hsslam.associate.scan import (
+    HEADING_STEPS,
+    HEADING_WINDOW,
+    heading_start,
+    profile_distance,
+    scan_test,
+)
 from hsslam.gvg import extract_gvg
 from hsslam.robot.records import Scan
 from hsslam.robot.sensor import RayCaster, take_scan
-from hsslam.world import load_map
+from hsslam.world import hse, load_map
 
 from .helpers import shared_map
 
@@ -154,3 +160,37 @@ def test_an_accepting_test_gives_the_full_verdict_sooner(warehouse):
         full.statistic,
         full.offset,
     )
+
+
+@pytest.fixture(scope="module")
+def varied_crossings():
+    grid = hse(size_m=1500.0, nodes=60, seed=4)
+    gvg = extract_gvg(grid)
+    nodes = [gvg.node(i) for i in gvg.node_ids]
+    return RayCaster(grid), np.array([n.xy for n in nodes if n.degree == 4])
+
+
+def test_the_true_alignment_has_the_nearest_profile_where_scans_are_unique(varied_crossings):
+    """The recognition scan-tests only the alignment whose heading brings the range profiles
+    closest (:func:`~hsslam.associate.scan.profile_distance`). Rough-walled crossings of the
+    varied world, each seen twice from headings a quarter-turn multiple apart (plus an error
+    of up to 2 sigma_heading, 1 degree beams, 5 cm noise): among the four headings of a +
+    crossing's alignments the true one is the nearest every time, the next at least 1.5 times as far, and a
+    half-turn scan gives no distance."""
+    caster, crossings = varied_crossings
+    rng = np.random.default_rng(3)
+    assert len(crossings) >= 10
+    margins = []
+    for xy in crossings:
+        theta_s = float(rng.uniform(-math.pi, math.pi))
+        turn = int(rng.integers(4))
+        theta_a = theta_s + turn * math.pi / 2 + float(rng.uniform(-0.1, 0.1))
+        stored, arrival = _scans(caster, xy, theta_s, theta_a, rng)
+        told = theta_a - theta_s + float(rng.normal(0.0, SIGMA_HEADING))
+        d = [profile_distance(arrival, told + (j - turn) * math.pi / 2, stored) for j in range(4)]
+        assert int(np.argmin(d)) == turn
+        others = [d[j] for j in range(4) if j != turn]
+        margins.append(min(others) / d[turn])
+    assert min(margins) > 1.5  # (2.2 at least here, 4.1 the median of 23)
+    half = Scan(np.full(180, 4.0), -math.pi / 2, math.pi / 180, 30.0)
+    assert profile_distance(half, 0.0, half) is None

@@ -328,14 +328,46 @@ def heading_start(
     ``obs_angles``, a full turn, read at ``stored_angles - heading - offset`` by periodic
     linear interpolation) is closest to ``stored_ranges`` in ``sum min(|log ratio|,
     PROFILE_CAP)``; the smaller offset among equals."""
+    offsets, cost = _profile_costs(
+        obs_ranges, obs_angles, stored_ranges, stored_angles, heading, sigma_heading
+    )
+    return float(offsets[int(np.argmin(cost))])
+
+
+def _profile_costs(
+    obs_ranges: np.ndarray,
+    obs_angles: np.ndarray,
+    stored_ranges: np.ndarray,
+    stored_angles: np.ndarray,
+    heading: float,
+    sigma_heading: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`heading_start`'s grid of offsets (the smallest first) and the profile distance
+    at each."""
     span = round(HEADING_WINDOW * HEADING_STEPS)
     k = np.arange(-span, span + 1)
     offsets = k[np.argsort(np.abs(k), kind="stable")] * (sigma_heading / HEADING_STEPS)
     where = stored_angles[None, :] - (heading + offsets)[:, None]
     read = np.interp(where.ravel(), obs_angles, obs_ranges, period=TWO_PI).reshape(where.shape)
     ratio = np.log(np.maximum(read, PROFILE_FLOOR) / np.maximum(stored_ranges, PROFILE_FLOOR))
-    cost = np.minimum(np.abs(ratio), PROFILE_CAP).sum(axis=1)
-    return float(offsets[int(np.argmin(cost))])
+    return offsets, np.minimum(np.abs(ratio), PROFILE_CAP).sum(axis=1)
+
+
+def profile_distance(
+    obs_scan: Scan, heading: float, sig_scan: Scan, sigma_heading: float = 0.05
+) -> float | None:
+    """How far the arrival's range profile is from the stored scan's near ``heading`` (the
+    least of :func:`heading_start`'s distances over its window, ``sum min(|log ratio|,
+    PROFILE_CAP)`` over the stored beams): a cheap rank of the headings a scan test could be
+    asked at, the true one nearest where a place's scan is its own. ``None`` unless both are
+    full turns."""
+    stored = _stored(sig_scan)
+    orr, oa = _clipped(obs_scan, "obs_scan"), _beam_angles(obs_scan)
+    o_full = orr.size * obs_scan.angle_increment >= TWO_PI * (1.0 - 1e-6)
+    if not (o_full and stored.full):
+        return None
+    _, cost = _profile_costs(orr, oa, stored.ranges, stored.angles, heading, sigma_heading)
+    return float(cost.min())
 
 
 def _check_parameters(

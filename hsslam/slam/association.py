@@ -56,6 +56,7 @@ from hsslam.associate.odometry import GraphOdometryTest
 from hsslam.associate.scan import (
     SCAN_SIGMA_OFFSET,
     clutter_outliers,
+    profile_distance,
     scan_descriptor,
     scan_probability,
 )
@@ -392,10 +393,28 @@ class Association:
         distance = np.linalg.norm(np.asarray(descriptors) - mine, axis=1)
         for k in np.argsort(distance, kind="stable")[:RECOGNITION_CANDIDATES]:
             sig = h.signatures[nodes[int(k)]]
-            for alignment in deterministic_alignments(obs, sig, self.angle_tol):
+            for alignment in self._likeliest(obs, sig):
                 if self._scan_p(obs, sig, alignment.heading) > self.cfg.gamma_s:
                     return True
         return False
+
+    def _likeliest(self, obs: Observation, sig: NodeSignature) -> list[Alignment]:
+        """The deterministic layer's alignments of ``obs`` with ``sig`` that a recognition
+        scan-tests: the one whose heading brings the range profiles closest
+        (:func:`~hsslam.associate.scan.profile_distance`) where both scans are full turns,
+        every one otherwise.
+
+        Why. A recognition is asked at every arrival MLDA matched to nothing, and nearly
+        always fails at every alignment: a + crossing's four scan tests were most of its
+        cost (varied world, u = 0.2, seed 0: 365 recognitions, a ninth of the run). At
+        the same place the true heading's profile is the nearest by far."""
+        alignments = deterministic_alignments(obs, sig, self.angle_tol)
+        if len(alignments) < 2:
+            return alignments
+        costs = [profile_distance(obs.scan, a.heading, sig.scan) for a in alignments]
+        if any(c is None for c in costs):
+            return alignments
+        return [alignments[int(np.argmin(costs))]]
 
     def _descriptor(self, scan: Scan) -> np.ndarray | None:
         hit = self._descriptors.get(id(scan))
