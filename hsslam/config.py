@@ -223,6 +223,11 @@ class AssociationConfig(_Section):
         with 0, two other seeds): old rivals held their slots for hundreds of arrivals, the
         runs' course changed, and each new loss was a truth crowded out by the bound among
         variants of recent decisions, 4.1 nats behind.
+    diverse_bound
+        Multi-hypothesis: the bound keeps the likeliest hypothesis of each departure from
+        the best (the arrival at which it forked from the best, :func:`hsslam.slam.tracker.
+        divergence`) before it fills the rest by score (:mod:`hsslam.slam.tracker`, Bound).
+        Off by default: the ``max_hypotheses`` likeliest.
     reserve_ratio
         Multi-hypothesis: a reserve lineage less likely than the best by more than this
         factor is dropped. 1e8 (18.4 nats, 100 times ``hypothesis_ratio``): kept by an oracle
@@ -337,6 +342,7 @@ class AssociationConfig(_Section):
     # [0, 100]: each reserve lineage is one more hypothesis advanced at every arrival.
     reserve_lineages: int = Field(0, ge=0, le=100)
     reserve_ratio: float = Field(1e8, gt=1.0, le=1e300)
+    diverse_bound: bool = False
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = True
     doubt_unique_scans: bool = False

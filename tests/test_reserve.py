@@ -157,3 +157,22 @@ def test_a_reserve_changes_no_decision_of_the_kept_ones():
     assert [h.score for h in tracker.alive] == [0.0, -1.5]
     assert tracker.ordinary == tracker.alive[:1]
     assert tracker.stats().pruned["chi2"] == 0
+
+
+def test_the_diverse_bound_keeps_the_likeliest_of_each_departure():
+    """Move 0 forks A and B; at move 1 A forks three variants, B two, B's 1 nat below A's.
+    The bound of 3 keeps A's three (all departed from the best at move 1); with
+    ``diverse_bound`` it keeps the best, the likeliest other A variant (its own departure,
+    move 1) and the likeliest B (departed at move 0), then nothing else: one slot each."""
+    script = {
+        ("root", 0): [("A", 0.0), ("B", -0.5)],
+        ("A", 1): [("A1", 0.0), ("A2", -0.1), ("A3", -0.2)],
+        ("B", 1): [("B1", -0.5), ("B2", -0.6)],
+    }
+    _, plain = _run(script, 2, max_hypotheses=3)
+    assert [label for label, _ in plain[1]] == ["A1", "A2", "A3"]
+    _, diverse = _run(script, 2, max_hypotheses=3, diverse_bound=True)
+    assert [label for label, _ in diverse[1]] == ["A1", "A2", "B1"]
+    # With room left the rest is filled by score.
+    _, roomy = _run(script, 2, max_hypotheses=4, diverse_bound=True)
+    assert [label for label, _ in roomy[1]] == ["A1", "A2", "A3", "B1"]

@@ -9,7 +9,9 @@ so runs are deterministic) and pruned, in this order:
    flagged, the pool of pruned hypotheses is asked first, see Revival; if it has none to
    offer, they are kept: some interpretation must remain);
 2. **ratio**: those less likely than the best by more than ``hypothesis_ratio``;
-3. **bound**: all but the ``max_hypotheses`` best (and the reserve, see Reserve).
+3. **bound**: all but the ``max_hypotheses`` best (and the reserve, see Reserve); with
+   ``diverse_bound`` the likeliest of each departure from the best (the arrival at which it
+   forked from the best's line) first, then the rest by score (see Bound).
 
 Hypotheses contradicted by topology (a known edge that ends at a node of another degree) and
 closures the chi-square rejects never get here (:mod:`hsslam.slam.stepper`). When one
@@ -54,6 +56,15 @@ reserve count for flags and commits: a lone best's known move outside the gate t
 it for the reserve. Without the separating moves against it, the copy trap of identical
 blocks u = 0.2, sweep seed index 1, was lost again: its slot was held by an older rival 13.9
 nats behind, and the trap's truth, departed at 1015, was dropped by the bound at 1033.)
+
+Bound. Where every crossing looks alike each exploring arrival forks two to four ways, and
+the bound's ``max_hypotheses`` likeliest are soon all variants of the last few decisions,
+within a few nats of each other, while the truth, which departed from them at an older
+decision, is a few nats further behind: warehouse032 u = 0.2, sweep seed indices 5 and 8,
+the truth dropped by the bound 8.0 and 6.5 nats behind 16 within 3.9 and 4.3 of the best,
+departed at arrivals 402 and 239 where every kept one departed at 490 or later, 243 or
+later. ``diverse_bound`` keeps one of each departure first, a stratified sample of the
+decisions still open rather than the top of one of them.
 
 A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
 the pool as it was before that move, so that a revival replays the move unforced.
@@ -123,6 +134,7 @@ class HypothesisTracker:
         self.stepper = stepper
         self.log_ratio = math.log(config.association.hypothesis_ratio)
         self.bound = config.association.max_hypotheses
+        self.diverse = config.association.diverse_bound
         self.alive = [first]
         self.max_alive = 1
         self.commits = 0
@@ -343,7 +355,7 @@ class HypothesisTracker:
             ranked = [c for c in ranked if id(c[0]) not in gone]
         floor = ranked[0][0].score - self.log_ratio
         within = [c for c in ranked if c[0].score >= floor]
-        kept = within[: self.bound]
+        kept = self._bounded(within)
         reserve = self._reserve(ranked, kept)
         keep = {id(h) for h, _ in kept} | {id(h) for h, _ in reserve}
         for h, _ in ranked:
@@ -357,6 +369,29 @@ class HypothesisTracker:
             dropped.sort(key=lambda h: h.score)
             self._pool.extend(_Grave(bury, h, h.score + self._offset) for h in dropped)
         return kept + reserve
+
+    def _bounded(self, within: list[tuple[MapHypothesis, int]]) -> list[tuple[MapHypothesis, int]]:
+        """The ``max_hypotheses`` of ``within`` (best first) that the bound keeps: the
+        likeliest, or with ``diverse_bound`` the likeliest of each departure from the best
+        first (see the module docstring, Bound), in rank order."""
+        if len(within) <= self.bound:
+            return within
+        if not self.diverse:
+            return within[: self.bound]
+        best = within[0][0]
+        seen: set[int] = set()
+        first: list[int] = []
+        for n, (h, _) in enumerate(within):
+            left = divergence(h, best)
+            if left not in seen:
+                seen.add(left)
+                first.append(n)
+        chosen = set(first[: self.bound])
+        for n in range(len(within)):
+            if len(chosen) >= self.bound:
+                break
+            chosen.add(n)
+        return [within[n] for n in sorted(chosen)]
 
     def _reserve(
         self, ranked: list[tuple[MapHypothesis, int]], kept: list[tuple[MapHypothesis, int]]
