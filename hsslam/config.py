@@ -218,7 +218,10 @@ class AssociationConfig(_Section):
         with 0: the copy traps of seed index 1 and of ``--root-seed 1``'s seed index 7 are
         mended), at 1.1x the wall time; but warehouse032 at u = 0.2 maps 2 of 3 (seed index 2
         lost, 54.7 % right; 3 of 3 with 0) and identical blocks at u = 0.3 lose seed indices
-        0 and 2 (right with 0), so it is not the default. With 2 and ``reserve_ratio`` 1e100
+        0 and 2 (right with 0), so it is not the default. On more seeds it is a wash:
+        identical blocks at u = 0.2 28 of 30 (three seed sets) against 27 of 30,
+        warehouse032 at u = 0.2 7 of 10 against 6 of 10 (``--seeds 10``; each loses
+        seeds the other maps). With 2 and ``reserve_ratio`` 1e100
         the copy traps were mended but as many runs lost (9 of 10; at u = 0.3 3 of 5 as
         with 0, two other seeds): old rivals held their slots for hundreds of arrivals, the
         runs' course changed, and each new loss was a truth crowded out by the bound among
@@ -227,7 +230,10 @@ class AssociationConfig(_Section):
         Multi-hypothesis: the bound keeps the likeliest hypothesis of each departure from
         the best (the arrival at which it forked from the best, :func:`hsslam.slam.tracker.
         divergence`) before it fills the rest by score (:mod:`hsslam.slam.tracker`, Bound).
-        Off by default: the ``max_hypotheses`` likeliest.
+        Off by default: the ``max_hypotheses`` likeliest. Measured on warehouse032 at u = 0.2
+        with ten seeds: 4 of 10 maps right against the defaults' 6 (the two seeds it was
+        made for mended, four others lost: a truth that is a variant of the best's latest
+        decision now gives its slot to the likeliest of an older departure).
     reserve_ratio
         Multi-hypothesis: a reserve lineage less likely than the best by more than this
         factor is dropped. 1e8 (18.4 nats, 100 times ``hypothesis_ratio``): kept by an oracle

@@ -64,7 +64,10 @@ decision, is a few nats further behind: warehouse032 u = 0.2, sweep seed indices
 the truth dropped by the bound 8.0 and 6.5 nats behind 16 within 3.9 and 4.3 of the best,
 departed at arrivals 402 and 239 where every kept one departed at 490 or later, 243 or
 later. ``diverse_bound`` keeps one of each departure first, a stratified sample of the
-decisions still open rather than the top of one of them.
+decisions still open rather than the top of one of them. It mends those two and loses four
+others of the ten (4 of 10 against 6): where the truth is a variant of the best's latest
+decision it shares a departure with a likelier variant and gives its slot to an older
+departure's rival. Off by default.
 
 A hypothesis that an injected false closure replaced (:mod:`hsslam.slam.injection`) goes to
 the pool as it was before that move, so that a revival replays the move unforced.
