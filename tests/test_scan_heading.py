@@ -16,7 +16,7 @@ from hsslam.associate.scan import (
     HEADING_STEPS,
     HEADING_WINDOW,
     heading_start,
-    profile_distance,
+    profile_distances,
     scan_test,
 )
 from hsslam.gvg import extract_gvg
@@ -172,7 +172,7 @@ def varied_crossings():
 
 def test_the_true_alignment_has_the_nearest_profile_where_scans_are_unique(varied_crossings):
     """The recognition scan-tests only the alignment whose heading brings the range profiles
-    closest (:func:`~hsslam.associate.scan.profile_distance`). Rough-walled crossings of the
+    closest (:func:`~hsslam.associate.scan.profile_distances`). Rough-walled crossings of the
     varied world, each seen twice from headings a quarter-turn multiple apart (plus an error
     of up to 2 sigma_heading, 1 degree beams, 5 cm noise): among the four headings of a +
     crossing's alignments the true one is the nearest every time, the next at least 1.5 times as far, and a
@@ -187,10 +187,10 @@ def test_the_true_alignment_has_the_nearest_profile_where_scans_are_unique(varie
         theta_a = theta_s + turn * math.pi / 2 + float(rng.uniform(-0.1, 0.1))
         stored, arrival = _scans(caster, xy, theta_s, theta_a, rng)
         told = theta_a - theta_s + float(rng.normal(0.0, SIGMA_HEADING))
-        d = [profile_distance(arrival, told + (j - turn) * math.pi / 2, stored) for j in range(4)]
+        d = profile_distances(arrival, [told + (j - turn) * math.pi / 2 for j in range(4)], stored)
         assert int(np.argmin(d)) == turn
         others = [d[j] for j in range(4) if j != turn]
         margins.append(min(others) / d[turn])
     assert min(margins) > 1.5  # (2.2 at least here, 4.1 the median of 23)
     half = Scan(np.full(180, 4.0), -math.pi / 2, math.pi / 180, 30.0)
-    assert profile_distance(half, 0.0, half) is None
+    assert profile_distances(half, [0.0], half) is None

@@ -57,6 +57,7 @@ from __future__ import annotations
 import functools
 import math
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -248,10 +249,15 @@ class _Stored:
     tree: cKDTree | None
 
 
+def _full_turn(scan: Scan) -> bool:
+    """Whether ``scan``'s beams cover the whole circle."""
+    return bool(np.size(scan.ranges) * scan.angle_increment >= TWO_PI * (1.0 - 1e-6))
+
+
 def _prepare_stored(scan: Scan) -> _Stored:
     sr, sa = _clipped(scan, "sig_scan"), _beam_angles(scan)
     s_hit = sr < scan.max_range * (1.0 - 1e-9)
-    s_full = bool(sr.size * scan.angle_increment >= TWO_PI * (1.0 - 1e-6))
+    s_full = _full_turn(scan)
     q = _points(sr, sa, s_hit)
     if q.shape[0] < MIN_BEAMS:
         return _Stored(sr, sa, s_hit, s_full, q, None, None, None)
@@ -353,21 +359,26 @@ def _profile_costs(
     return offsets, np.minimum(np.abs(ratio), PROFILE_CAP).sum(axis=1)
 
 
-def profile_distance(
-    obs_scan: Scan, heading: float, sig_scan: Scan, sigma_heading: float = 0.05
-) -> float | None:
-    """How far the arrival's range profile is from the stored scan's near ``heading`` (the
-    least of :func:`heading_start`'s distances over its window, ``sum min(|log ratio|,
-    PROFILE_CAP)`` over the stored beams): a cheap rank of the headings a scan test could be
-    asked at, the true one nearest where a place's scan is its own. ``None`` unless both are
-    full turns."""
-    stored = _stored(sig_scan)
-    orr, oa = _clipped(obs_scan, "obs_scan"), _beam_angles(obs_scan)
-    o_full = orr.size * obs_scan.angle_increment >= TWO_PI * (1.0 - 1e-6)
-    if not (o_full and stored.full):
+def profile_distances(
+    obs_scan: Scan, headings: Sequence[float], sig_scan: Scan, sigma_heading: float = 0.05
+) -> np.ndarray | None:
+    """How far the arrival's range profile is from the stored scan's near each of
+    ``headings`` (the least of :func:`heading_start`'s distances over its window, ``sum
+    min(|log ratio|, PROFILE_CAP)`` over the stored beams): a cheap rank of the headings a
+    scan test could be asked at, the true one nearest where a place's scan is its own.
+    ``None`` unless both are full turns."""
+    if not _full_turn(obs_scan):
         return None
-    _, cost = _profile_costs(orr, oa, stored.ranges, stored.angles, heading, sigma_heading)
-    return float(cost.min())
+    stored = _stored(sig_scan)
+    if not stored.full:
+        return None
+    orr, oa = _clipped(obs_scan, "obs_scan"), _beam_angles(obs_scan)
+    return np.array(
+        [
+            _profile_costs(orr, oa, stored.ranges, stored.angles, h, sigma_heading)[1].min()
+            for h in headings
+        ]
+    )
 
 
 def _check_parameters(
@@ -450,7 +461,7 @@ def scan_test(
     sr, sa, s_hit, s_full, q = stored.ranges, stored.angles, stored.hit, stored.full, stored.q
     orr, oa = _clipped(obs_scan, "obs_scan"), _beam_angles(obs_scan)
     o_hit = orr < obs_scan.max_range * (1.0 - 1e-9)
-    o_full = orr.size * obs_scan.angle_increment >= TWO_PI * (1.0 - 1e-6)
+    o_full = _full_turn(obs_scan)
     if q.shape[0] < MIN_BEAMS or np.count_nonzero(o_hit) < MIN_BEAMS:
         return ScanTest(1.0, 0.0, 0, 0, (0.0, 0.0, 0.0))
     surf, reach, tree = stored.surface, stored.reach, stored.tree
@@ -545,7 +556,7 @@ def scan_descriptor(scan: Scan) -> np.ndarray | None:
     recognized`)."""
     ranges = np.asarray(scan.ranges, dtype=float)
     n = ranges.size
-    if n == 0 or n * scan.angle_increment < TWO_PI * (1.0 - 1e-6):
+    if n == 0 or not _full_turn(scan):
         return None
     r = np.minimum(np.where(np.isfinite(ranges), ranges, scan.max_range), scan.max_range)
     return np.abs(np.fft.rfft(r))[:DESCRIPTOR_HARMONICS] / n

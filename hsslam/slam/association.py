@@ -56,7 +56,7 @@ from hsslam.associate.odometry import GraphOdometryTest
 from hsslam.associate.scan import (
     SCAN_SIGMA_OFFSET,
     clutter_outliers,
-    profile_distance,
+    profile_distances,
     scan_descriptor,
     scan_probability,
 )
@@ -401,7 +401,7 @@ class Association:
     def _likeliest(self, obs: Observation, sig: NodeSignature) -> list[Alignment]:
         """The deterministic layer's alignments of ``obs`` with ``sig`` that a recognition
         scan-tests: the one whose heading brings the range profiles closest
-        (:func:`~hsslam.associate.scan.profile_distance`) where both scans are full turns,
+        (:func:`~hsslam.associate.scan.profile_distances`) where both scans are full turns,
         every one otherwise.
 
         Why. A recognition is asked at every arrival MLDA matched to nothing, and nearly
@@ -411,8 +411,8 @@ class Association:
         alignments = deterministic_alignments(obs, sig, self.angle_tol)
         if len(alignments) < 2:
             return alignments
-        costs = [profile_distance(obs.scan, a.heading, sig.scan) for a in alignments]
-        if any(c is None for c in costs):
+        costs = profile_distances(obs.scan, [a.heading for a in alignments], sig.scan)
+        if costs is None:
             return alignments
         return [alignments[int(np.argmin(costs))]]
 

@@ -342,13 +342,10 @@ class HypothesisTracker:
         dropped: list[MapHypothesis] = []
         # A flag drops a hypothesis beside a clean one; a reserve lineage's clean hypothesis
         # does not count against an ordinary one (the reserve changes no other decision).
-        clean = [c for c in ranked if c[0].flag is None]
-        if any(h.lineage is None for h, _ in clean):
-            flagged = [h for h, _ in ranked if h.flag is not None]
-        else:
-            flagged = [h for h, _ in ranked if h.flag is not None and h.lineage is not None]
-            if len(flagged) == len(ranked):
-                flagged = []
+        beside = any(h.flag is None and h.lineage is None for h, _ in ranked)
+        flagged = [h for h, _ in ranked if h.flag is not None and (beside or h.lineage is not None)]
+        if len(flagged) == len(ranked):  # some interpretation must remain
+            flagged = []
         if flagged:
             for h in flagged:
                 pruned[h.flag] += 1
