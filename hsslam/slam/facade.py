@@ -163,8 +163,9 @@ class HSSLAM:
         self._step_hypotheses(traversal, visit, odo, cov, log_edge)
         if self.hypotheses.revived and self.calibration.calibrations:
             # Revived hypotheses were pruned under an older odometry model, perhaps.
+            memo: dict = {}
             for h in self.hypotheses.alive:
-                self.backend.reintegrate(h, self.odometry)
+                self.backend.reintegrate(h, self.odometry, memo)
         if self.edge_prior is not None:
             self.edge_prior.record(edge)
         self._departure = traversal.arrival
@@ -173,8 +174,9 @@ class HSSLAM:
             model = self.calibration.recalibrate(self.odometry, traversal.step)
             if model is not None:
                 self.odometry = model
+                memo = {}
                 for h in self.hypotheses.alive:
-                    self.backend.reintegrate(h, self.odometry)
+                    self.backend.reintegrate(h, self.odometry, memo)
                 if self.robust is not None:
                     self.robust.reintegrate(self.odometry)
         arrival = self.best.arrivals[-1]

@@ -142,15 +142,27 @@ class MapBackEnd:
             increase = now
         return increase
 
-    def reintegrate(self, h: MapHypothesis, odometry: OdometryModel) -> None:
-        """Re-measure every factor with a new odometry model, in one iSAM2 update."""
+    def reintegrate(
+        self, h: MapHypothesis, odometry: OdometryModel, memo: dict | None = None
+    ) -> None:
+        """Re-measure every factor with a new odometry model, in one iSAM2 update.
+
+        ``memo`` (a dict, empty at first) shares the work between the hypotheses re-measured
+        with one model: their factors are mostly the same traversals (the same encoder
+        arrays, forked), and each is integrated once."""
+        memo = {} if memo is None else memo
         items = []
         for f in h.factors:
-            odo, cov = odometry.relative_pose(f.encoders)
-            z, r = self.frontend.measurement(
-                odo, cov, f.depart_heading, f.arrive_heading, f.depart_var, f.arrive_var
-            )
-            items.append((f.handle, z, r))
+            key = (id(f.encoders), f.depart_heading, f.arrive_heading, f.depart_var, f.arrive_var)
+            hit = memo.get(key)
+            if hit is None or hit[0] is not f.encoders:
+                odo, cov = odometry.relative_pose(f.encoders)
+                z, r = self.frontend.measurement(
+                    odo, cov, f.depart_heading, f.arrive_heading, f.depart_var, f.arrive_var
+                )
+                # The array is kept with its result, so that its id is not reused meanwhile.
+                hit = memo[key] = (f.encoders, z, r)
+            items.append((f.handle, hit[1], hit[2]))
         handles = h.graph.replace_factors(items)
         h.factors = [replace(f, handle=k) for f, k in zip(h.factors, handles, strict=True)]
 
