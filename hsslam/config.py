@@ -272,6 +272,19 @@ class AssociationConfig(_Section):
         earlier rule for u = 0.3 on identical blocks; the varied 100-node world at u = 0.2
         forks 297 times and drives 711 arrivals with it (an earlier version), where doubting
         until shown unique forks 113 times and drives 482). False: the default.
+    look_alike_score
+        Multi-hypothesis. Which estimate of the look-alike rate ``f`` scores a scan that
+        passes (``-log f``, a match's and a known move's) once a look-alike has been seen:
+        ``lower``, its one-sided 90 % lower bound (the new-place test's, which may only
+        reject a match where look-alikes are shown common), or ``mean``, its posterior mean
+        under Jeffreys' prior, ``(passes + 1/2) / (tests + 1)``
+        (:attr:`~hsslam.associate.novelty.NewPlaceModel.look_alike_mean`): the probability
+        that the next other place passes, which is what the likelihood ratio needs. The
+        lower bound is low while few tests stand behind it (one pass in 20 makes it 0.005,
+        the mean 0.07), and every passing scan then earns ``-log f`` 2.6 nats too much: a
+        false match of warehouse032 (u = 0.2, sweep seed index 9, traversal 62) gained 5.3
+        nats from its scan with ``f`` 0.005, and the truth never caught up before the ratio
+        dropped it. The new-place test keeps the lower bound either way.
     repeat_credit
         Multi-hypothesis, where places look alike: a new place whose scan passes the test
         against the neighbour of the mapped node its previous place looked like (the world
@@ -352,6 +365,7 @@ class AssociationConfig(_Section):
     scan_near_miss: float = Field(0.01, gt=0.0, le=1.0)
     scan_failure_floor: bool = True
     doubt_unique_scans: bool = False
+    look_alike_score: Literal["lower", "mean"] = "lower"
     repeat_credit: bool = False
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous

@@ -83,6 +83,39 @@ def test_look_alike_rate_of_a_warehouse_like_sample():
     assert model.log_threshold(0.01) == pytest.approx(math.log(0.01 * f))
 
 
+@given(passes=st.integers(1, 300), fails=st.integers(0, 300))
+def test_look_alike_mean_is_the_jeffreys_posterior_mean(passes, fails):
+    """``look_alike_mean`` is the mean of Beta(passes + 1/2, fails + 1/2) and lies between the
+    two one-sided 90 % bounds (a pass seen, so the lower one is positive)."""
+    model = NewPlaceModel()
+    model.record([True] * passes + [False] * fails)
+    mean = model.look_alike_mean
+    assert mean == pytest.approx(beta.mean(passes + 0.5, fails + 0.5), rel=1e-12)
+    assert model.look_alike < mean < model.look_alike_upper or fails == 0
+
+
+def test_the_score_takes_the_look_alike_mean_when_asked():
+    """One pass in 20 tests: the lower bound is 0.0053, the mean 1.5 / 21 = 0.071; a passing
+    known move earns ``-log f`` of the configured estimate (5.2 against 2.6 nats)."""
+    from hsslam.config import SLAMConfig
+    from hsslam.slam.association import Association
+    from hsslam.slam.frontend import ArrivalFrontend
+
+    rng = np.random.default_rng(3)
+    obs, sig = _plus_case(rng)
+    earned = {}
+    for rule in ("lower", "mean"):
+        config = SLAMConfig().with_overrides(association={"look_alike_score": rule})
+        model = NewPlaceModel()
+        model.record([True] + [False] * 19)
+        association = Association(config, ArrivalFrontend(0.02), 0.05, model)
+        earned[rule] = association.known_scan(obs, sig, 0.0)
+    assert model.look_alike == pytest.approx(beta.ppf(0.1, 1, 20))
+    assert earned["lower"] == pytest.approx(-math.log(beta.ppf(0.1, 1, 20)))
+    assert earned["mean"] == pytest.approx(-math.log(1.5 / 21.0))
+    assert earned["lower"] - earned["mean"] == pytest.approx(2.61, abs=0.01)
+
+
 def _plus_case(rng):
     scan = cast(WORLDS["plus"], np.array([0.0, 0.0, 2.0]), rng, 0.05)
     obs, _ = observe(PLUS_SLOTS, 2.0, arrival_slot=3, scan=scan)

@@ -90,6 +90,14 @@ class NewPlaceModel:
         return _lower_bound(self.passes, self.tests)
 
     @property
+    def look_alike_mean(self) -> float:
+        """``f``'s posterior mean under Jeffreys' prior, ``(passes + 1/2) / (tests + 1)``:
+        the predictive probability that the next place certainly different passes the test
+        (what a passing scan's likelihood ratio ``1 / f`` needs; ``look_alike_score:
+        mean``)."""
+        return (self.passes + 0.5) / (self.tests + 1.0)
+
+    @property
     def unique(self) -> bool:
         """Whether scans are shown to be unique: so few tests against certainly different
         places have passed, in so many, that the upper bound of ``f`` is at most

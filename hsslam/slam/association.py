@@ -477,7 +477,8 @@ class Association:
     def _look_alike(self) -> float:
         """``f`` as matches and known moves are scored: 0 where scans are shown unique
         (:attr:`~hsslam.associate.novelty.NewPlaceModel.unique`), the look-alike rate's
-        lower bound where a look-alike has been seen, and its upper bound while neither is
+        lower bound (with ``look_alike_score: mean`` its posterior mean) where a look-alike
+        has been seen, and its upper bound while neither is
         shown (with ``doubt_unique_scans`` the last two also where scans are shown unique).
 
         Why the upper bound before either is shown. Taking ``f`` as 0 until a look-alike is
@@ -491,7 +492,9 @@ class Association:
         if new_place.unique and not self.cfg.doubt_unique_scans:
             return 0.0
         f = new_place.look_alike
-        return f if f > 0.0 else new_place.look_alike_upper
+        if f <= 0.0:
+            return new_place.look_alike_upper
+        return new_place.look_alike_mean if self.cfg.look_alike_score == "mean" else f
 
     @property
     def doubting(self) -> bool:
