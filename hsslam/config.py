@@ -272,6 +272,17 @@ class AssociationConfig(_Section):
         earlier rule for u = 0.3 on identical blocks; the varied 100-node world at u = 0.2
         forks 297 times and drives 711 arrivals with it (an earlier version), where doubting
         until shown unique forks 113 times and drives 482). False: the default.
+    exclusion
+        Multi-hypothesis. After every closure and known move, re-evaluate under the
+        hypothesis' current posterior whether two of its map nodes stand on one place, and
+        charge ``log(1 - P)`` for each pair (at least ``log 1e-4``;
+        :func:`~hsslam.associate.novelty.coincidence_terms`), replacing what the pair was
+        charged before. A new place's vacancy is charged once, when the place is made, and a
+        duplicate of a true revisit after a long loop is made where its position relative to
+        the mapped place is uncertain by the loop's error: it pays a few hundredths of a
+        nat, and nothing later. Its region's later loops tie it to the mapped one, and
+        re-evaluated, each duplicate pair costs up to 9.2 nats: two-sided evidence against
+        duplicates where the scans cannot give it.
     look_alike_score
         Multi-hypothesis. Which estimate of the look-alike rate ``f`` scores a scan that
         passes (``-log f``, a match's and a known move's) once a look-alike has been seen:
@@ -366,6 +377,7 @@ class AssociationConfig(_Section):
     scan_failure_floor: bool = True
     doubt_unique_scans: bool = False
     look_alike_score: Literal["lower", "mean"] = "lower"
+    exclusion: bool = False
     repeat_credit: bool = False
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous

@@ -368,3 +368,97 @@ def test_repeat_credit_lies_between_nothing_and_a_match(passes, fails, f):
     assert credit == pytest.approx(math.log((1 - rho) + rho / f), rel=1e-9, abs=1e-12)
     assert -1e-12 <= credit <= -math.log(f) + 1e-12
     assert model.credit(0.0) == 0.0 and model.credit(1.0) == 0.0
+
+
+# --- the exclusion: two map nodes cannot be one place ---------------------------------------
+
+
+@given(
+    d=st.floats(0.0, 30.0),
+    sigma=st.floats(0.05, 20.0),
+    heading=st.floats(-3.0, 3.0),
+    radius=st.floats(0.5, 10.0),
+)
+def test_coincidence_of_two_nodes_is_the_windowed_disk(d, sigma, heading, radius):
+    """Node 1 is ``d`` metres from node 0 (estimate), their relative position uncertain by an
+    isotropic ``sigma`` (the factor between them), at any heading of its own: ``P = w^2 /
+    (sigma^2 + w^2) exp(-d^2 / 2 (sigma^2 + w^2))``, ``w^2 = radius^2 / 2``, the term
+    ``log(1 - P)`` (at least ``log MIN_VACANCY``), as :func:`log_vacancy` charges an arrival."""
+    from hsslam.associate.novelty import MIN_VACANCY, coincidence_terms
+    from hsslam.backend import PoseGraph
+
+    g = PoseGraph()
+    g.add_first(0, (0.0, 0.0, 0.0), np.eye(3) * 1e-12)
+    g.add_node(1, 0, (d, 0.0, heading), np.diag([sigma**2, sigma**2, 1e-4]))
+    w2 = radius**2 / 2
+    p = w2 / (sigma**2 + w2) * math.exp(-0.5 * d**2 / (sigma**2 + w2))
+    want = math.log(max(1 - p, MIN_VACANCY))
+    got = coincidence_terms(g, [(0, 1)], radius)
+    assert got.keys() == {(0, 1)}
+    assert got[(0, 1)] == pytest.approx(want, abs=1e-6, rel=1e-6)
+
+
+@given(
+    xy=st.lists(st.tuples(st.floats(-50.0, 50.0), st.floats(-50.0, 50.0)), min_size=2, max_size=12),
+    within=st.floats(0.5, 40.0),
+)
+def test_close_pairs_are_the_pairs_within_the_distance(xy, within):
+    """Against a brute-force count of every pair (ids ordered, each pair once)."""
+    from hsslam.associate.novelty import close_pairs
+    from hsslam.backend import PoseGraph
+
+    g = PoseGraph()
+    g.add_first(0, (*xy[0], 0.0), np.eye(3) * 1e-12)
+    for k, (x, y) in enumerate(xy[1:], start=1):
+        g.add_node(k, 0, (x - xy[0][0], y - xy[0][1], 0.0), np.eye(3) * 1e-6)
+    est = g.estimates()
+    ids = list(g.nodes())
+    want = {
+        (min(ids[a], ids[b]), max(ids[a], ids[b]))
+        for a in range(len(ids))
+        for b in range(a + 1, len(ids))
+        if math.hypot(*(est[a, :2] - est[b, :2])) < within
+        and abs(math.hypot(*(est[a, :2] - est[b, :2])) - within) > 1e-6
+    }
+    got = {
+        p
+        for p in close_pairs(g, within)
+        if abs(math.dist(est[ids.index(p[0]), :2], est[ids.index(p[1]), :2]) - within) > 1e-6
+    }
+    assert got == want
+
+
+def test_a_duplicate_tied_to_its_place_is_charged_once():
+    """A hypothesis whose node 2 duplicates node 1 (one place, 0.2 m apart): first their
+    relative position is uncertain by 50 m (a long loop's error), and the re-evaluation
+    charges next to nothing; a closure ties node 2 to node 1, and it charges the pair's term
+    under the new posterior, some 7 nats; asked again, nothing more (the score holds the
+    ledger's sum)."""
+    from hsslam.associate.novelty import coincidence_terms
+    from hsslam.backend import PoseGraphConfig
+    from hsslam.config import SLAMConfig
+    from hsslam.explore import make_strategy
+    from hsslam.slam.association import Association
+    from hsslam.slam.frontend import ArrivalFrontend
+    from hsslam.slam.hypothesis import MapHypothesis
+
+    config = SLAMConfig().with_overrides(association={"exclusion": True})
+    association = Association(config, ArrivalFrontend(0.02), 0.05, NewPlaceModel())
+    h = MapHypothesis.empty(PoseGraphConfig(), make_strategy("rnna"))
+    h.graph.add_first(0, (0.0, 0.0, 0.0), np.eye(3) * 1e-12)
+    h.graph.add_node(1, 0, (15.0, 0.0, 0.0), np.eye(3) * 1e-4)
+    h.graph.add_node(2, 0, (15.2, 0.0, 0.0), np.diag([2500.0, 2500.0, 1e-2]))
+    for k in range(3, 9):  # places 20 m apart
+        h.graph.add_node(k, 0, (0.0, 20.0 * k, 0.0), np.eye(3) * 1e-4)
+    for _ in range(9):
+        h.belief.add_node(np.array([0.0, math.pi]), "meet")
+    for k in range(5):  # five edges of 10 m: the vacancy's radius is 5 m
+        h.belief.link(k, 0, k + 1, 1, 10.0)
+    loose = association.exclusion_delta(h)
+    assert -0.01 < loose < 0.0 and set(h.exclusion) == {(1, 2)}
+    h.graph.add_between(1, 2, (0.2, 0.0, 0.0), np.eye(3) * 1e-4)
+    tied = association.exclusion_delta(h)
+    want = coincidence_terms(h.graph, [(1, 2)], 5.0)[(1, 2)]
+    assert loose + tied == pytest.approx(want, abs=1e-9) and want < -5.0
+    assert h.exclusion == {(1, 2): pytest.approx(want)}
+    assert association.exclusion_delta(h) == pytest.approx(0.0, abs=1e-9)

@@ -373,6 +373,59 @@ def log_vacancy(
     return total
 
 
+def coincidence_terms(
+    graph: PoseGraph, pairs: Iterable[tuple[int, int]], radius: float
+) -> dict[tuple[int, int], float]:
+    """``log(1 - P(i and j stand on one place))`` for each pair of map nodes, under the
+    graph's current posterior: :func:`log_vacancy`'s term for one mapped node, with the
+    relative position of ``j`` in ``i``'s frame (its joint marginal) in place of an
+    arrival's. Two places closer than ``radius`` are one; each term is at least
+    ``log MIN_VACANCY``.
+
+    Why. The vacancy of a new place is charged once, when the place is made, under what the
+    map knew then: where a duplicate of a true revisit is made after a long loop, its
+    position relative to the mapped place is uncertain by the loop's error, and the charge
+    is a few hundredths of a nat. The duplicate's later loops tie it to the mapped region,
+    and under that posterior the two nodes stand on one place, which no map of distinct
+    places allows. Re-evaluated after each closure (``association.exclusion``), the term
+    falls to ``log MIN_VACANCY`` (-9.2 nats) for each such pair, while a map whose nodes are
+    places apart pays nothing."""
+    w2 = 0.5 * radius * radius
+    out: dict[tuple[int, int], float] = {}
+    for i, j in pairs:
+        xi, xj = graph.estimate(i), graph.estimate(j)
+        # j's position with its own relative heading: the innovation is a pure translation.
+        delta = (0.0, 0.0, xi.between(xj).theta())
+        gate = graph.mahalanobis_gate(i, j, delta, _POINT)
+        e = gate.innovation[:2]
+        s = gate.innovation_covariance[:2, :2] + w2 * np.eye(2)
+        p = (
+            w2
+            / math.sqrt(float(np.linalg.det(s)))
+            * math.exp(-0.5 * float(e @ np.linalg.solve(s, e)))
+        )
+        out[(i, j)] = math.log(max(1.0 - p, MIN_VACANCY))
+    return out
+
+
+def close_pairs(graph: PoseGraph, within: float) -> set[tuple[int, int]]:
+    """The pairs ``(i, j)``, ``i < j``, of map nodes whose position estimates are closer than
+    ``within`` (metres)."""
+    from scipy.spatial import cKDTree
+
+    ids = np.asarray(graph.nodes())
+    if len(ids) < 2:
+        return set()
+    est = graph.estimates()
+    pairs = cKDTree(est[:, :2]).query_pairs(within)
+    return {(int(min(ids[a], ids[b])), int(max(ids[a], ids[b]))) for a, b in pairs}
+
+
+#: A measurement of "the same pose", for :func:`coincidence_terms`'s gate (the joint
+#: marginal carries the uncertainty).
+_POINT = np.diag([1e-9, 1e-9, 1e-9])
+
+
 def _wrap(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -385,6 +438,8 @@ __all__ = [
     "EdgePrior",
     "NewPlaceModel",
     "RepeatModel",
+    "close_pairs",
+    "coincidence_terms",
     "edge_frame",
     "log_vacancy",
     "place_density",

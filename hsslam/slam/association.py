@@ -49,6 +49,8 @@ from hsslam.associate.novelty import (
     EdgePrior,
     NewPlaceModel,
     RepeatModel,
+    close_pairs,
+    coincidence_terms,
     log_vacancy,
     place_density,
 )
@@ -70,6 +72,10 @@ from hsslam.slam.records import Visit
 #: descriptor only ranks (the same place is the nearest by far where scans are unique), and
 #: each test costs about 2 ms.
 RECOGNITION_CANDIDATES = 2
+#: A coincidence term above ``-EXCLUSION_NEGLIGIBLE`` nats is dropped from a hypothesis'
+#: ledger (:meth:`Association.exclusion_delta`): its pair is places apart.
+EXCLUSION_NEGLIGIBLE = 1e-6
+
 #: A known move's scan test, asked only whether it fails (p <= gamma_s, where scans are
 #: unique), stops at the first round whose p exceeds this: true known moves pass at p near 1
 #: from the first round, and the rounds left would only lower the statistic.
@@ -207,6 +213,24 @@ class Association:
         z, r = test.measurement(Alignment(0.0, tuple(range(degree)), 0.0))
         reach = radius + float(np.median(lengths))
         return log_vacancy(h.graph, test.depart_node, z, r, radius, reach)
+
+    def exclusion_delta(self, h: MapHypothesis) -> float:
+        """Re-evaluate, under ``h``'s current posterior, the coincidence terms of its map
+        nodes (:func:`~hsslam.associate.novelty.coincidence_terms`): the pairs whose
+        estimates are closer than the 10th-percentile edge (twice the vacancy's radius) and
+        those charged before; stores them in ``h.exclusion`` and returns the change of their
+        sum (what ``h``'s score gains, a negative number where two nodes came together)."""
+        lengths = self._edge_lengths(h)
+        if len(lengths) < 5:
+            return 0.0
+        radius = 0.5 * float(np.percentile(lengths, 10))
+        pairs = close_pairs(h.graph, 2.0 * radius) | set(h.exclusion)
+        terms = coincidence_terms(h.graph, sorted(pairs), radius)
+        # Pairs apart again (a term above -1e-6 nats) are let go, as if never charged.
+        kept = {k: v for k, v in terms.items() if v < -EXCLUSION_NEGLIGIBLE}
+        delta = sum(kept.values()) - sum(h.exclusion.values())
+        h.exclusion = kept
+        return delta
 
     def _edge_lengths(self, h: MapHypothesis) -> list[float]:
         """The hypothesis' known edge lengths (metres), listed once per arrival."""

@@ -78,6 +78,10 @@ class MapHypothesis:
     #: likeliest beyond the ratio and the bound, as a rival of a decision that every kept
     #: hypothesis shares (:mod:`hsslam.slam.tracker`, Reserve).
     lineage: int | None = None
+    #: The coincidence terms charged so far (``association.exclusion``): a pair of map
+    #: nodes -> ``log(1 - P(they stand on one place))`` under the posterior of the step that
+    #: last re-evaluated it (:func:`~hsslam.associate.novelty.coincidence_terms`).
+    exclusion: dict[tuple[int, int], float] = field(default_factory=dict)
 
     @classmethod
     def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
@@ -105,6 +109,7 @@ class MapHypothesis:
             doubted=self.doubted,
             alias=dict(self.alias),
             lineage=self.lineage,
+            exclusion=dict(self.exclusion),
         )
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:

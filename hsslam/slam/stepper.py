@@ -142,6 +142,10 @@ class HypothesisStepper:
         out, decision = self._advance(h, t, odo, cov, several, record, log_edge, live, flag)
         if record:
             self._chain_tests(h, t, out, decision, depart)
+        if self.config.association.exclusion:
+            for child in out:
+                if child.arrivals and child.arrivals[-1].outcome in ("known", "match"):
+                    child.score += self.association.exclusion_delta(child)
         return out
 
     def _advance(
