@@ -87,6 +87,7 @@ class MapBelief:
         self._open: set[int] = set()
         self._next_id = 0
         self._version = 0
+        self._lengths: tuple[int, tuple[float, ...]] | None = None
 
     # --- building -----------------------------------------------------------------------
     def add_node(self, slot_angles: Iterable[float], node_type: NodeType | str) -> int:
@@ -206,6 +207,7 @@ class MapBelief:
         other._open = set(self._open)
         other._next_id = self._next_id
         other._version = self._version
+        other._lengths = self._lengths
         return other
 
     # --- queries --------------------------------------------------------------------------
@@ -344,10 +346,18 @@ class MapBelief:
         dist, _, _ = self._dijkstra(a, lambda n: False, bound=bound)
         return {n: d for n, d in dist.items() if n in self._open}
 
+    def edge_lengths(self) -> tuple[float, ...]:
+        """The odometric lengths (metres) of the known edges, in :meth:`edges`' order;
+        remembered until the belief changes (the SLAM asks for them at every arrival of
+        every hypothesis, and most arrivals change nothing: a known move)."""
+        if self._lengths is None or self._lengths[0] != self._version:
+            self._lengths = (self._version, tuple(e.length for e in self.edges()))
+        return self._lengths[1]
+
     def median_edge_length(self) -> float | None:
         """The median odometric length (metres) of the known edges, or None when none is
         known: the scale of one step of the map, e.g. for telling tied path lengths apart."""
-        lengths = [e.length for e in self.edges()]
+        lengths = self.edge_lengths()
         return float(np.median(lengths)) if lengths else None
 
     def path_lengths(self, a: int) -> dict[int, float]:

@@ -237,7 +237,7 @@ class Association:
         hit = self._lengths.get(id(h))
         if hit is not None and hit[0] is h:
             return hit[1]
-        lengths = [e.length for e in h.belief.edges()]
+        lengths = list(h.belief.edge_lengths())
         self._lengths[id(h)] = (h, lengths)
         return lengths
 
