@@ -256,6 +256,11 @@ class MapBelief:
         """Indices of the unexplored slots of ``n``, in counter-clockwise order."""
         return [s for s, link in enumerate(self._node(n).links) if link is None]
 
+    def slot_links(self, n: int) -> tuple[SlotLink | None, ...]:
+        """Where each slot of ``n`` leads, in slot order (None for an unexplored one): every
+        slot at once, for walks over the whole map (:mod:`hsslam.slam.planarity`)."""
+        return tuple(self._node(n).links)
+
     def is_explored(self, n: int, slot: int) -> bool:
         """Whether slot ``slot`` of ``n`` is linked."""
         return self.neighbour_link(n, slot) is not None

@@ -15,20 +15,21 @@ through which the edge enters its other end.
 
 from __future__ import annotations
 
-from hsslam.explore import MapBelief
+from hsslam.explore import MapBelief, SlotLink
 
 
-def _rotation(belief: MapBelief) -> dict[int, list[int]]:
-    """The explored slots of each node with at least one, in counter-clockwise order."""
-    out: dict[int, list[int]] = {}
+def _rotation(belief: MapBelief) -> dict[int, list[tuple[int, SlotLink]]]:
+    """The explored slots of each node with at least one, in counter-clockwise order, each
+    with where it leads."""
+    out: dict[int, list[tuple[int, SlotLink]]] = {}
     for n in belief.node_ids:
-        slots = [s for s in range(belief.degree(n)) if belief.neighbour(n, s) is not None]
+        slots = [(s, link) for s, link in enumerate(belief.slot_links(n)) if link is not None]
         if slots:
             out[n] = slots
     return out
 
 
-def _components(belief: MapBelief, rotation: dict[int, list[int]]) -> int:
+def _components(rotation: dict[int, list[tuple[int, SlotLink]]]) -> int:
     seen: set[int] = set()
     pieces = 0
     for start in rotation:
@@ -39,32 +40,33 @@ def _components(belief: MapBelief, rotation: dict[int, list[int]]) -> int:
         seen.add(start)
         while stack:
             n = stack.pop()
-            for s in rotation[n]:
-                m = belief.neighbour(n, s)[0]
-                if m not in seen:
-                    seen.add(m)
-                    stack.append(m)
+            for _, link in rotation[n]:
+                if link.node not in seen:
+                    seen.add(link.node)
+                    stack.append(link.node)
     return pieces
 
 
-def _faces(belief: MapBelief, rotation: dict[int, list[int]]) -> tuple[int, int]:
+def _faces(rotation: dict[int, list[tuple[int, SlotLink]]]) -> tuple[int, int]:
     """(faces, darts) of the rotation system."""
-    nxt = {
-        (n, s): (n, slots[(k + 1) % len(slots)])
+    # A dart (n, s) is followed on its face by the slot after the other end's slot.
+    after = {
+        (n, s): (n, slots[(k + 1) % len(slots)][0])
         for n, slots in rotation.items()
-        for k, s in enumerate(slots)
+        for k, (s, _) in enumerate(slots)
     }
+    other = {(n, s): (link.node, link.slot) for n, slots in rotation.items() for s, link in slots}
     seen: set[tuple[int, int]] = set()
     faces = 0
-    for dart in nxt:
+    for dart in after:
         if dart in seen:
             continue
         faces += 1
         d = dart
         while d not in seen:
             seen.add(d)
-            d = nxt[belief.neighbour(*d)]
-    return faces, len(nxt)
+            d = after[other[d]]
+    return faces, len(after)
 
 
 def genus(belief: MapBelief) -> int:
@@ -72,8 +74,8 @@ def genus(belief: MapBelief) -> int:
     rotation = _rotation(belief)
     if not rotation:
         return 0
-    faces, darts = _faces(belief, rotation)
-    pieces = _components(belief, rotation)
+    faces, darts = _faces(rotation)
+    pieces = _components(rotation)
     return (2 * pieces - len(rotation) + darts // 2 - faces) // 2
 
 
