@@ -20,7 +20,10 @@ Then HEAD's wall time on generated worlds of growing size (``--growth 1000:7600,
 with the exponent of a least-squares fit of log wall on log nodes.
 
 Run with ``python benchmarks/bench_speed.py [--seeds 0 1 2] [--baseline b815adf |
---baseline-src DIR] [--growth 1000:7600,...] [--uncertainty 0.2]``.
+--baseline-src DIR] [--growth 1000:7600,...] [--uncertainty 0.2] [--blocks identical]``
+(``--blocks identical``: the side-by-side runs on the identical-block world, HEAD's default,
+against a baseline that has it, e.g. ``--baseline 342fa0c``; ``--growth ""`` skips the
+growth).
 """
 
 from __future__ import annotations
@@ -125,9 +128,21 @@ def main() -> None:
     parser.add_argument("--baseline", default="b815adf", help="a commit of this repository")
     parser.add_argument("--baseline-src", type=Path, help="the baseline's source directory")
     parser.add_argument("--growth", default="1000:7600,2000:10750", help="NODES:SIZE_M,...")
+    parser.add_argument(
+        "--blocks",
+        choices=("varied", "identical"),
+        default="varied",
+        help="the world of the side-by-side runs (identical needs a baseline that has it)",
+    )
     args = parser.parse_args()
     u = ["--uncertainty", repr(args.uncertainty)]
-    print(f"default run, u = {args.uncertainty:g}, seeds {args.seeds}; {os.cpu_count()} CPUs")
+    print(
+        f"default run, {args.blocks} blocks, u = {args.uncertainty:g}, seeds {args.seeds}; "
+        f"{os.cpu_count()} CPUs"
+    )
+    # The varied world is b815adf's only one (it has no --blocks); HEAD's default is identical.
+    blocks = ["--blocks", args.blocks]
+    base_blocks = blocks if args.blocks != "varied" else []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         base_src = args.baseline_src
@@ -138,8 +153,8 @@ def main() -> None:
         rows: list[tuple[Timing, Timing]] = []
         for seed in args.seeds:
             s = ["--seed", str(seed)]
-            b = timed_run("baseline", base_src, [*u, *s], root / f"b{seed}", seed)
-            h = timed_run("HEAD", neutral, [*u, *s, "--blocks", "varied"], root / f"h{seed}", seed)
+            b = timed_run("baseline", base_src, [*u, *s, *base_blocks], root / f"b{seed}", seed)
+            h = timed_run("HEAD", neutral, [*u, *s, *blocks], root / f"h{seed}", seed)
             rows.append((b, h))
         print(
             f"\n{'seed':>4} | {'':8} | {'wall s':>7} | {'CPU s':>7} | {'step med ms':>11} | "
