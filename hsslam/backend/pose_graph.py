@@ -149,6 +149,9 @@ class PoseGraph:
         # once per alignment of a candidate (a symmetric crossing has up to four), and each
         # query walks the Bayes tree; any update or rebuild empties the cache.
         self._joint_cache: dict[tuple[int, int], np.ndarray] = {}
+        # Poses asked for since the solver last changed (the gates and the vacancy ask for
+        # the same few nodes many times an arrival); emptied with the joint cache.
+        self._pose_cache: dict[int, gtsam.Pose2] = {}
 
     # ------------------------------------------------------------------ properties
 
@@ -213,6 +216,7 @@ class PoseGraph:
         other._next_handle = self._next_handle
         other._isam = gtsam.ISAM2(self._isam)
         other._joint_cache = dict(self._joint_cache)
+        other._pose_cache = dict(self._pose_cache)
         return other
 
     # ------------------------------------------------------------------ building
@@ -354,8 +358,11 @@ class PoseGraph:
 
     def estimate(self, node: int) -> gtsam.Pose2:
         """Current world pose of ``node`` (metres, radians)."""
-        node = self._require_node(as_node(node, "node"), "node")
-        return self._isam.calculateEstimatePose2(node)
+        pose = self._pose_cache.get(node) if type(node) is int else None
+        if pose is None:
+            node = self._require_node(as_node(node, "node"), "node")
+            pose = self._pose_cache[node] = self._isam.calculateEstimatePose2(node)
+        return pose
 
     def estimates(self) -> np.ndarray:
         """(N, 3) array of world poses (x, y, theta), rows in :meth:`nodes` order."""
@@ -646,6 +653,7 @@ class PoseGraph:
         new_nodes: Iterable[int] = (),
     ) -> None:
         self._joint_cache.clear()
+        self._pose_cache.clear()
         new_nodes = list(new_nodes)
         factors = [_make_factor(r) for r in records]
         graph = gtsam.NonlinearFactorGraph()
@@ -710,6 +718,7 @@ class PoseGraph:
     def _rebuild(self, values: gtsam.Values) -> None:
         """Make a fresh iSAM2 from the records at ``values`` and remap the slots."""
         self._joint_cache.clear()
+        self._pose_cache.clear()
         isam = gtsam.ISAM2(self._isam_params(self._factorization))
         graph = self.factor_graph()
         try:
