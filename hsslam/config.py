@@ -283,6 +283,19 @@ class AssociationConfig(_Section):
         nat, and nothing later. Its region's later loops tie it to the mapped one, and
         re-evaluated, each duplicate pair costs up to 9.2 nats: two-sided evidence against
         duplicates where the scans cannot give it.
+    repeat_odometry
+        Multi-hypothesis, with ``repeat_credit``: a continuation's odometry is predicted by
+        its counterpart's too. Where the robot left a node that looks like mapped node ``X``
+        through the edge whose counterpart at ``X`` it has driven, that drive's edge-frame
+        odometry predicts this one's (``N(edge; edge_X, C + C_X)``), and the continuation's
+        credit is the copy's whole likelihood ratio, ``log((1 - rho) + rho r / f)`` with
+        ``r`` that density over the new place's edge-prior density (the scan's credit alone
+        is ``r = 1``). Why: in a copy trap the hypothesis that took the copy for the block
+        drives the block's edges as known moves, whose odometry its map predicts to a few
+        centimetres, while the truth maps the copy's places scored by the edge prior (every
+        edge of the world): 2-5 nats a move (warehouse032 u = 0.2, sweep seed index 1, 1e16
+        and 32 alive: 63 nats in 26 arrivals, the truth dropped 37 behind). A copy predicts
+        its own edges as well as the block does.
     look_alike_score
         Multi-hypothesis. Which estimate of the look-alike rate ``f`` scores a scan that
         passes (``-log f``, a match's and a known move's) once a look-alike has been seen:
@@ -379,6 +392,7 @@ class AssociationConfig(_Section):
     look_alike_score: Literal["lower", "mean"] = "lower"
     exclusion: bool = False
     repeat_credit: bool = False
+    repeat_odometry: bool = False
     defer_ambiguous: bool = True
     # > 1 and finite: an infinite ratio never takes the likeliest, which defer_ambiguous
     # false says plainly.

@@ -462,3 +462,65 @@ def test_a_duplicate_tied_to_its_place_is_charged_once():
     assert loose + tied == pytest.approx(want, abs=1e-9) and want < -5.0
     assert h.exclusion == {(1, 2): pytest.approx(want)}
     assert association.exclusion_delta(h) == pytest.approx(0.0, abs=1e-9)
+
+
+# --- a copy's odometry: the same edge shape ---------------------------------------------------
+
+
+@given(
+    passes=st.integers(5, 200),
+    fails=st.integers(0, 200),
+    f=st.floats(1e-3, 0.9),
+    log_r=st.floats(-20.0, 20.0),
+)
+def test_repeat_credit_with_the_copys_odometry(passes, fails, f, log_r):
+    """``log((1 - rho) + rho r / f)``; ``r = 1`` is the scan's credit alone."""
+    model = RepeatModel(tests=passes + fails, passes=passes)
+    rho = model.rate
+    got = model.credit(f, log_r)
+    if rho <= 0.0:
+        assert got == 0.0
+        return
+    assert got == pytest.approx(math.log((1 - rho) + rho * math.exp(log_r) / f), rel=1e-9, abs=1e-9)
+    assert model.credit(f, 0.0) == pytest.approx(math.log((1 - rho) + rho / f), rel=1e-12)
+
+
+@given(
+    dx=st.floats(-2.0, 2.0),
+    dy=st.floats(-2.0, 2.0),
+    dth=st.floats(-3.0, 3.0),
+    sx=st.floats(0.05, 3.0),
+    sth=st.floats(0.01, 0.5),
+)
+def test_same_edge_density_is_the_gaussian_of_the_difference(dx, dy, dth, sx, sth):
+    """Against scipy's multivariate normal of the difference (heading wrapped), both
+    covariances summed."""
+    from scipy.stats import multivariate_normal
+
+    from hsslam.associate.novelty import log_same_edge
+
+    a = np.array([10.0 + dx, dy, dth])
+    b = np.array([10.0, 0.0, 0.0])
+    ca, cb = np.diag([sx**2, 0.5 * sx**2, sth**2]), np.diag([0.3, 0.2, 0.01])
+    d = a - b
+    d[2] = math.remainder(d[2], 2 * math.pi)
+    want = multivariate_normal(np.zeros(3), ca + cb).logpdf(d)
+    assert log_same_edge(a, ca, b, cb) == pytest.approx(want, rel=1e-9, abs=1e-9)
+
+
+@given(direction=st.floats(-math.pi, math.pi), x=st.floats(1.0, 50.0), y=st.floats(-5.0, 5.0))
+def test_edge_covariance_is_edge_frames_jacobian(direction, x, y):
+    """``edge_covariance`` is ``J C J^T`` with ``J`` the (numeric) Jacobian of
+    :func:`edge_frame`: a random covariance's samples, mapped, have that covariance."""
+    from hsslam.associate.novelty import edge_covariance
+
+    odo = np.array([x, y, 0.3])
+    eps = 1e-6
+    jac = np.column_stack(
+        [
+            (edge_frame(odo + eps * e, direction) - edge_frame(odo, direction)) / eps
+            for e in np.eye(3)
+        ]
+    )
+    cov = np.array([[2.0, 0.3, 0.1], [0.3, 1.0, -0.05], [0.1, -0.05, 0.04]])
+    assert np.allclose(edge_covariance(cov, direction), jac @ cov @ jac.T, atol=1e-5)

@@ -69,7 +69,9 @@ class _Recording(_Story):
     """``test_slam_parts``' scripted stepper, recording an arrival on every child, so that
     hypotheses have fork points (:func:`divergence`)."""
 
-    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None):
+    def advance(
+        self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None, shape=None
+    ):
         out = super().advance(h, t, odo, cov, several=several, record=record, live=live)
         for c in out:
             c.arrivals.append(Arrival(t.step, True, "new", t.step))

@@ -436,6 +436,31 @@ def test_a_known_move_among_several_hypotheses_scores_odometry_and_scan():
     assert moved.score == pytest.approx(want, abs=1e-6)
 
 
+@pytest.mark.parametrize("on", [True, False])
+def test_a_drive_leaves_its_edge_shape_for_a_copys_prediction(on):
+    """With ``repeat_odometry`` every drive records its edge-frame odometry and covariance
+    under the (node, slot) it left; a continuation through that slot's counterpart is then
+    credited with the density of "the same edge" over the new place's odometry density
+    (``log r``), and with nothing (0) without the option, the shape, or a drive there."""
+    from hsslam.associate.novelty import log_same_edge
+    from hsslam.slam.association import Continuation
+
+    parts, h, _, _ = _scored(30, scanned=False, repeat_credit=True, repeat_odometry=on)
+    t = traversal(0, 0, obs(ANGLES_B, 0))
+    odo = np.array([10.0, 0.0, 0.0])
+    shape = (np.array([10.0, 0.1, 0.0]), np.diag([1.0, 1.0, 1e-2]))
+    (moved,) = parts.stepper.advance(h, t, odo, ODO_COV, several=True, record=False, shape=shape)
+    assert (moved.edge_shapes.get((0, 0)) is shape) == on
+    chain = Continuation(0, 1, Alignment(0.0, (0, 1, 2), 0.0), True, slot=0)
+    here = (np.array([10.3, -0.2, 0.05]), np.diag([0.5, 0.5, 1e-2]))
+    got = parts.association._copy_odometry(moved, chain, here, -4.0)
+    want = log_same_edge(here[0], here[1], shape[0], shape[1]) + 4.0 if on else 0.0
+    assert got == pytest.approx(want, rel=1e-12)
+    assert parts.association._copy_odometry(moved, chain, None, -4.0) == 0.0
+    other = Continuation(0, 1, Alignment(0.0, (0, 1, 2), 0.0), True, slot=1)
+    assert parts.association._copy_odometry(moved, other, here, -4.0) == 0.0
+
+
 @pytest.mark.parametrize(("dy", "flag"), [(5.4, None), (5.7, "chi2")])
 def test_a_known_move_outside_the_gate_flags_its_hypothesis(dy, flag):
     """A known move to node 1 (10 m east) whose odometry says ``(10, dy)``: the innovation is
@@ -561,7 +586,9 @@ class _Scripted:
     def settle_far(self, look_alike):
         pass
 
-    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None):
+    def advance(
+        self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None, shape=None
+    ):
         if not record:
             return []
         out = []
@@ -621,7 +648,9 @@ class _Story:
     def settle_far(self, look_alike):
         pass
 
-    def advance(self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None):
+    def advance(
+        self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None, shape=None
+    ):
         out = []
         self.scans_unique = self.unique_from is not None and t.step >= self.unique_from
         for label, delta, *flag in self.script[(h.label, t.step)]:
@@ -728,7 +757,18 @@ def test_a_hypothesis_a_forced_closure_replaced_is_pooled_as_before_the_move():
 
     class _Forcing(_Story):
         def advance(
-            self, h, t, odo, cov, *, several, record, log_edge=None, live=True, rivals=None
+            self,
+            h,
+            t,
+            odo,
+            cov,
+            *,
+            several,
+            record,
+            log_edge=None,
+            live=True,
+            rivals=None,
+            shape=None,
         ):
             if live and t.step == 1:
                 self.superseded.append(h)

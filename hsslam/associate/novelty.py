@@ -194,14 +194,42 @@ class RepeatModel:
         without a pass."""
         return 0.0 if self.tests < self.min_tests else _lower_bound(self.passes, self.tests)
 
-    def credit(self, f: float) -> float:
-        """``log((1 - rho) + rho / f)``: what a continuation's passing scan earns a new place
+    def credit(self, f: float, log_odometry_ratio: float = 0.0) -> float:
+        """``log((1 - rho) + rho r / f)``: what a continuation's passing scan earns a new place
         on the scale where a match earns ``-log f`` (0 for ``f`` not in (0, 1) or ``rho``
-        0)."""
+        0), with ``log r`` (``log_odometry_ratio``) the log ratio of the copy's odometry
+        density to the new place's (0: the scan alone, ``association.repeat_odometry``
+        off)."""
         rho = self.rate
         if rho <= 0.0 or not 0.0 < f < 1.0:
             return 0.0
-        return math.log1p(rho * (1.0 / f - 1.0))
+        if log_odometry_ratio == 0.0:
+            return math.log1p(rho * (1.0 / f - 1.0))
+        return float(
+            np.logaddexp(math.log1p(-rho), math.log(rho) + log_odometry_ratio - math.log(f))
+        )
+
+
+def edge_covariance(cov: np.ndarray, direction: float) -> np.ndarray:
+    """A traversal's odometry covariance (robot frame at departure) in the frame of the
+    departure edge (:func:`edge_frame`'s rotation)."""
+    c, s = math.cos(direction), math.sin(direction)
+    rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rot @ np.asarray(cov, dtype=float) @ rot.T
+
+
+def log_same_edge(
+    edge: np.ndarray, cov: np.ndarray, other: np.ndarray, other_cov: np.ndarray
+) -> float:
+    """``log N(edge - other; 0, cov + other_cov)`` (heading difference wrapped): the density of
+    an edge-frame odometry under "the same edge shape as ``other``" (per m^2 per radian)."""
+    d = np.asarray(edge, dtype=float) - np.asarray(other, dtype=float)
+    d[2] = _wrap(d[2])
+    s = np.asarray(cov, dtype=float) + np.asarray(other_cov, dtype=float)
+    sign, logdet = np.linalg.slogdet(2.0 * math.pi * s)
+    if sign <= 0:
+        return -math.inf
+    return float(-0.5 * d @ np.linalg.solve(s, d) - 0.5 * logdet)
 
 
 def _lower_bound(passes: int, tests: int) -> float:
@@ -440,7 +468,9 @@ __all__ = [
     "RepeatModel",
     "close_pairs",
     "coincidence_terms",
+    "edge_covariance",
     "edge_frame",
+    "log_same_edge",
     "log_vacancy",
     "place_density",
 ]

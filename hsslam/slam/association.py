@@ -51,6 +51,7 @@ from hsslam.associate.novelty import (
     RepeatModel,
     close_pairs,
     coincidence_terms,
+    log_same_edge,
     log_vacancy,
     place_density,
 )
@@ -103,6 +104,8 @@ class Continuation:
     node: int
     alignment: Alignment
     passed: bool
+    #: The slot of ``of`` whose edge leads to ``node`` (-1 where not known).
+    slot: int = -1
 
 
 class Association:
@@ -291,6 +294,7 @@ class Association:
         decision: Decision,
         log_edge: float | None = None,
         chain: Continuation | None = None,
+        shape: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[list[Interpretation], float]:
         """Every interpretation within ``hypothesis_ratio`` of the likeliest, best first
         (matches in MLDA's order, then the new place), and the score of a new node: the
@@ -304,12 +308,13 @@ class Association:
         ]
         matches += self._near_misses(decision)
         log_place = EdgePrior.mix(log_edge, self.log_place(h))
+        log_odometry = log_place
         vacancy = self._vacancies.get(id(h))
         if log_edge is not None and vacancy is not None and vacancy[0] is h:
             log_place += vacancy[1]
         f = self._look_alike() if self.cfg.scan_test else 1.0
         if chain is not None and chain.passed and self.cfg.repeat_credit:
-            log_place += self.repeat.credit(f)
+            log_place += self.repeat.credit(f, self._copy_odometry(h, chain, shape, log_odometry))
         new = log_place
         if f > 0.0:
             bonus = -math.log(f)
@@ -321,6 +326,24 @@ class Association:
         floor = best - math.log(self.cfg.hypothesis_ratio)
         kept = [i for i in out if i.log_likelihood >= floor and i.log_likelihood > -math.inf]
         return sorted(kept, key=lambda i: -i.log_likelihood), log_place
+
+    def _copy_odometry(
+        self,
+        h: MapHypothesis,
+        chain: Continuation,
+        shape: tuple[np.ndarray, np.ndarray] | None,
+        log_new: float,
+    ) -> float:
+        """``log r`` of the repeat credit (``association.repeat_odometry``): the density of
+        this drive's edge-frame odometry ``shape`` under "the same edge as the counterpart's
+        latest drive" over ``log_new``, the new place's odometry density; 0 (the scan's
+        credit alone) without the option, the shape, or a drive out of the counterpart."""
+        if not self.cfg.repeat_odometry or shape is None:
+            return 0.0
+        known = h.edge_shapes.get((chain.of, chain.slot))
+        if known is None:
+            return 0.0
+        return log_same_edge(shape[0], shape[1], known[0], known[1]) - log_new
 
     def known_scan(self, obs: Observation, signature: NodeSignature, heading: float) -> float:
         """The scan's log-likelihood ratio, against "a new place", of an arrival that a
@@ -382,7 +405,7 @@ class Association:
         if alignment is None:
             return None
         p = self._scan_p(obs, h.signatures[other], alignment.heading)
-        return Continuation(of, other, alignment, p > self.cfg.gamma_s)
+        return Continuation(of, other, alignment, p > self.cfg.gamma_s, slot)
 
     def recognized(self, h: MapHypothesis, obs: Observation, decision: Decision) -> bool:
         """Whether an arrival that MLDA matched to nothing passes the scan test against a

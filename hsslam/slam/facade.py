@@ -30,7 +30,7 @@ import gtsam
 import numpy as np
 
 from hsslam.associate import Decision
-from hsslam.associate.novelty import EdgePrior, NewPlaceModel, edge_frame
+from hsslam.associate.novelty import EdgePrior, NewPlaceModel, edge_covariance, edge_frame
 from hsslam.backend import PoseGraphConfig
 from hsslam.config import SLAMConfig
 from hsslam.explore import make_strategy
@@ -160,7 +160,9 @@ class HSSLAM:
         odo, cov = self.odometry.relative_pose(traversal.encoders)
         edge = edge_frame(odo, float(self._departure.edge_angles[traversal.slot]))
         log_edge = None if self.edge_prior is None else self.edge_prior.log_density(edge, cov)
-        self._step_hypotheses(traversal, visit, odo, cov, log_edge)
+        direction = float(self._departure.edge_angles[traversal.slot])
+        shape = (edge, edge_covariance(cov, direction))
+        self._step_hypotheses(traversal, visit, odo, cov, log_edge, shape)
         if self.hypotheses.revived and self.calibration.calibrations:
             # Revived hypotheses were pruned under an older odometry model, perhaps.
             memo: dict = {}
@@ -193,15 +195,16 @@ class HSSLAM:
         odo: np.ndarray,
         cov: np.ndarray,
         log_edge: float | None,
+        shape: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """The tracker's step, with the injector told before which arrival it is and after
         what the step dropped."""
         if self.injector is None:
-            self.hypotheses.step(traversal, odo, cov, log_edge)
+            self.hypotheses.step(traversal, odo, cov, log_edge, shape)
             return
         exploring = self.best.belief.neighbour(visit.node, visit.slot_of[traversal.slot]) is None
         self.injector.before(traversal.step, exploring)
-        self.hypotheses.step(traversal, odo, cov, log_edge)
+        self.hypotheses.step(traversal, odo, cov, log_edge, shape)
         tracker = self.hypotheses
         self.injector.after(traversal.step, tracker.alive, tracker.dropped, tracker.revived)
 

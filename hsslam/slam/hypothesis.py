@@ -24,6 +24,8 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from hsslam.associate import Decision, NodeSignature
 from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.explore import MapBelief
@@ -82,6 +84,9 @@ class MapHypothesis:
     #: nodes -> ``log(1 - P(they stand on one place))`` under the posterior of the step that
     #: last re-evaluated it (:func:`~hsslam.associate.novelty.coincidence_terms`).
     exclusion: dict[tuple[int, int], float] = field(default_factory=dict)
+    #: The edge-frame odometry and its covariance of the latest drive out of each (node,
+    #: slot) (``association.repeat_odometry``): what a copy of that edge is predicted by.
+    edge_shapes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     @classmethod
     def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
@@ -110,6 +115,7 @@ class MapHypothesis:
             alias=dict(self.alias),
             lineage=self.lineage,
             exclusion=dict(self.exclusion),
+            edge_shapes=dict(self.edge_shapes),
         )
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:

@@ -73,6 +73,7 @@ class _Move:
     odo: np.ndarray
     cov: np.ndarray
     log_edge: float | None = None
+    shape: tuple[np.ndarray, np.ndarray] | None = None
 
 
 class HypothesisStepper:
@@ -105,6 +106,8 @@ class HypothesisStepper:
         #: The best hypothesis' far scan tests of this move, held back for
         #: :meth:`settle_far` when they contradicted it.
         self.pending_far: tuple[bool, ...] = ()
+        #: The current traversal's edge-frame odometry and covariance (``advance``'s shape).
+        self._shape: tuple[np.ndarray, np.ndarray] | None = None
         #: Nodes of the best hypothesis that looked like a certainly different place: node
         #: -> (that place's node, its slot for each of the node's slots, the slots tested),
         #: for the repeat rate's tests (:meth:`_chain_tests`).
@@ -128,6 +131,7 @@ class HypothesisStepper:
         log_edge: float | None = None,
         live: bool = True,
         rivals: bool | None = None,
+        shape: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> list[MapHypothesis]:
         """The hypotheses ``h`` becomes: itself, several forks, or none (contradicted).
         ``several``: other hypotheses are alive; ``record``: this is the best one, whose
@@ -139,7 +143,11 @@ class HypothesisStepper:
         that the reserve changes no decision of the others)."""
         depart = (h.visit.node, h.visit.slot_of[t.slot])
         flag = several if rivals is None else rivals
+        self._shape = shape
         out, decision = self._advance(h, t, odo, cov, several, record, log_edge, live, flag)
+        if shape is not None and self.config.association.repeat_odometry:
+            for child in out:  # what a copy of this edge is predicted by, from now on
+                child.edge_shapes[depart] = shape
         if record:
             self._chain_tests(h, t, out, decision, depart)
         if self.config.association.exclusion:
@@ -166,7 +174,7 @@ class HypothesisStepper:
         depart_slot = visit.slot_of[t.slot]
         known = h.belief.neighbour(visit.node, depart_slot)
         if known is not None:
-            move = _Move(t, visit, depart_slot, odo, cov, log_edge)
+            move = _Move(t, visit, depart_slot, odo, cov, log_edge, self._shape)
             out = self._known(h, move, known, several, flag)
             if self.robust is not None:
                 self.robust.known(h, t, odo, cov)
@@ -183,7 +191,7 @@ class HypothesisStepper:
             self.association.new_place.record(decision.far_scan)
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         h.last_decision = decision
-        move = _Move(t, visit, depart_slot, odo, cov, log_edge)
+        move = _Move(t, visit, depart_slot, odo, cov, log_edge, self._shape)
         if contradicted:
             h.flag = "scan"
         forced = self._forced(h, move, decision) if live and self.injector else None
@@ -409,7 +417,9 @@ class HypothesisStepper:
         index = obs.arrival_index
         decision = self.association.decide(h, t, visit, m.depart_slot, m.odo, m.cov)
         chain = self._continuation(h, m)
-        interpretations, _ = self.association.interpretations(h, decision, m.log_edge, chain)
+        interpretations, _ = self.association.interpretations(
+            h, decision, m.log_edge, chain, m.shape
+        )
         out: list[MapHypothesis] = []
         for i in interpretations:
             node, alignment = i.node, i.alignment
@@ -533,7 +543,7 @@ class HypothesisStepper:
         index = m.t.arrival.arrival_index
         chain = self._continuation(h, m)
         interpretations, log_place = self.association.interpretations(
-            h, decision, m.log_edge, chain
+            h, decision, m.log_edge, chain, m.shape
         )
         kept = [
             i

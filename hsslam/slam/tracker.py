@@ -118,6 +118,7 @@ class _Move:
     odo: np.ndarray
     cov: np.ndarray
     log_edge: float | None
+    shape: tuple[np.ndarray, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -174,13 +175,18 @@ class HypothesisTracker:
         return [h for h in self.alive if h.lineage is None]
 
     def step(
-        self, t: Traversal, odo: np.ndarray, cov: np.ndarray, log_edge: float | None = None
+        self,
+        t: Traversal,
+        odo: np.ndarray,
+        cov: np.ndarray,
+        log_edge: float | None = None,
+        shape: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """Advance every hypothesis by ``t`` (``log_edge``: the edge prior's density of its
-        odometry, for new places), then rank and prune; revive pruned ones when every live
-        hypothesis is contradicted."""
+        odometry, for new places; ``shape``: its edge-frame odometry and covariance), then
+        rank and prune; revive pruned ones when every live hypothesis is contradicted."""
         move = self._first_move + len(self._moves)
-        m = _Move(t, odo, cov, log_edge)
+        m = _Move(t, odo, cov, log_edge, shape)
         self.dropped = []
         if self._keep_pool:
             self._moves.append(m)
@@ -243,6 +249,7 @@ class HypothesisTracker:
                 several=several,
                 record=record and rank == 0,
                 log_edge=m.log_edge,
+                shape=m.shape,
                 live=live,
                 rivals=rivals or h.lineage is not None,
             )
