@@ -836,6 +836,14 @@ def test_a_100_node_world_at_u_02_is_mapped_right():
         ({}, 465, 356, 16, (18, 9)),
         ({"repeat_credit": True, "max_hypotheses": 24}, 457, 479, 24, (16, 7)),
         ({"reserve_lineages": 1}, 424, 655, 17, (11, 5)),
+        ({"exclusion": True}, 442, 402, 16, (22, 12)),
+        (
+            {"repeat_credit": True, "repeat_odometry": True, "exclusion": True},
+            448,
+            377,
+            16,
+            (19, 10),
+        ),
     ],
 )
 def test_an_identical_block_world_at_u_02_keeps_its_decisions(
@@ -848,7 +856,8 @@ def test_an_identical_block_world_at_u_02_keeps_its_decisions(
     repeat credit with 24 alive. The repeat rate's chain tests are made either way (they say
     how much the world repeats); only with ``repeat_credit`` do they score. With the reserve
     the separating moves drive against it, which changes the course (without them the
-    defaults' 465 arrivals and chain tests)."""
+    defaults' 465 arrivals and chain tests). The exclusion, alone and with the copy model
+    (``repeat_odometry``): each maps this world right on its own course."""
     config = SLAMConfig().with_overrides(association=association)
     r = run(
         WorldSpec(size_m=1500, nodes=60, seed=7, blocks="identical"),
