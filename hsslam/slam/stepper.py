@@ -106,8 +106,6 @@ class HypothesisStepper:
         #: The best hypothesis' far scan tests of this move, held back for
         #: :meth:`settle_far` when they contradicted it.
         self.pending_far: tuple[bool, ...] = ()
-        #: The current traversal's edge-frame odometry and covariance (``advance``'s shape).
-        self._shape: tuple[np.ndarray, np.ndarray] | None = None
         #: Nodes of the best hypothesis that looked like a certainly different place: node
         #: -> (that place's node, its slot for each of the node's slots, the slots tested),
         #: for the repeat rate's tests (:meth:`_chain_tests`).
@@ -143,8 +141,8 @@ class HypothesisStepper:
         that the reserve changes no decision of the others)."""
         depart = (h.visit.node, h.visit.slot_of[t.slot])
         flag = several if rivals is None else rivals
-        self._shape = shape
-        out, decision = self._advance(h, t, odo, cov, several, record, log_edge, live, flag)
+        move = _Move(t, h.visit, depart[1], odo, cov, log_edge, shape)
+        out, decision = self._advance(h, move, several, record, live, flag)
         if shape is not None and self.config.association.repeat_odometry:
             for child in out:  # what a copy of this edge is predicted by, from now on
                 child.edge_shapes[depart] = shape
@@ -157,24 +155,14 @@ class HypothesisStepper:
         return out
 
     def _advance(
-        self,
-        h: MapHypothesis,
-        t: Traversal,
-        odo: np.ndarray,
-        cov: np.ndarray,
-        several: bool,
-        record: bool,
-        log_edge: float | None,
-        live: bool,
-        flag: bool,
+        self, h: MapHypothesis, move: _Move, several: bool, record: bool, live: bool, flag: bool
     ) -> tuple[list[MapHypothesis], Decision | None]:
-        """:meth:`advance`, and MLDA's decision of an exploring arrival (None for a known
-        move)."""
-        visit = h.visit
-        depart_slot = visit.slot_of[t.slot]
+        """:meth:`advance` of ``move`` (made at ``h``'s visit), and MLDA's decision of an
+        exploring arrival (None for a known move)."""
+        t, visit, depart_slot = move.t, move.visit, move.depart_slot
+        odo, cov = move.odo, move.cov
         known = h.belief.neighbour(visit.node, depart_slot)
         if known is not None:
-            move = _Move(t, visit, depart_slot, odo, cov, log_edge, self._shape)
             out = self._known(h, move, known, several, flag)
             if self.robust is not None:
                 self.robust.known(h, t, odo, cov)
@@ -191,7 +179,6 @@ class HypothesisStepper:
             self.association.new_place.record(decision.far_scan)
         h.counts.new_place_rejections += decision.counts["scan"] - decision.counts["place"]
         h.last_decision = decision
-        move = _Move(t, visit, depart_slot, odo, cov, log_edge, self._shape)
         if contradicted:
             h.flag = "scan"
         forced = self._forced(h, move, decision) if live and self.injector else None
