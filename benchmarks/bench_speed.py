@@ -140,14 +140,20 @@ def main() -> None:
         f"default run, {args.blocks} blocks, u = {args.uncertainty:g}, seeds {args.seeds}; "
         f"{os.cpu_count()} CPUs"
     )
-    # The varied world is b815adf's only one (it has no --blocks); HEAD's default is identical.
     blocks = ["--blocks", args.blocks]
-    base_blocks = blocks if args.blocks != "varied" else []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         base_src = args.baseline_src
         if base_src is None:
             base_src = unpack_baseline(args.baseline, root / "baseline")
+        # b815adf has one world, the varied one, and no --blocks; later versions have both
+        # (and the identical one as their default): they are told which.
+        has_blocks = "--blocks" in (base_src / "hsslam" / "cli.py").read_text()
+        if not has_blocks and args.blocks != "varied":
+            raise SystemExit(
+                "bench_speed: the baseline has no --blocks (its world is the varied one)"
+            )
+        base_blocks = blocks if has_blocks else []
         neutral = root / "head"
         neutral.mkdir()
         rows: list[tuple[Timing, Timing]] = []
