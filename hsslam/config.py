@@ -83,10 +83,16 @@ class ExplorationConfig(_Section):
         While several map hypotheses are alive, drive (from a closed node) to the nearest
         place where the best and the runner-up disagree about an edge, instead of the
         strategy's next open node (:mod:`hsslam.slam.separation`).
+    separation_rivals
+        How many of the likeliest live hypotheses after the best the separating moves drive
+        against (the nearest place where the best disagrees with any of them): 1, the
+        runner-up only (the default).
     """
 
     strategy: Strategy = Strategy.RNNA
     separating_moves: bool = True
+    # [1, 1000]: the live hypotheses are at most max_hypotheses (and the reserve).
+    separation_rivals: int = Field(1, ge=1, le=1000)
 
 
 class AssociationConfig(_Section):
@@ -541,6 +547,7 @@ class InjectionConfig(_Section):
 FLAT_KEYS: dict[str, tuple[str, str]] = {
     "strategy": ("exploration", "strategy"),
     "separating_moves": ("exploration", "separating_moves"),
+    "separation_rivals": ("exploration", "separation_rivals"),
     **{name: ("association", name) for name in AssociationConfig.model_fields},
     **{name: ("backend", name) for name in BackendConfig.model_fields},
     "calibration": ("calibration", "enabled"),

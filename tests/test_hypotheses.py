@@ -137,3 +137,34 @@ def test_separation_targets_the_slot_one_hypothesis_knows_and_the_other_does_not
     assert sep.next_slot([a, b]) == 1 and sep.moves == 1
     assert Separation(False).next_slot([a, b]) is None
     assert sep.next_slot([a]) is None
+
+
+def test_separation_against_more_rivals_takes_the_nearest_disagreement_of_any():
+    """A chain 0 - 1 - 2 - 3, the robot back at closed node 1; the best has explored node 0's
+    slot 1 and node 3's slot 1. The runner-up has not explored node 3's (20 m away), the third
+    hypothesis not node 0's (10 m away). Against the runner-up alone the plan heads for node 3;
+    against two rivals, for node 0, the nearest disagreement with any of them."""
+
+    def chain(ends: tuple[bool, bool]) -> MapBelief:
+        b = MapBelief()
+        for _ in range(4):
+            b.add_node([-1.0, 1.0], "meet")
+        b.link(0, 0, 1, 0, 10.0)
+        b.link(1, 1, 2, 0, 10.0)
+        b.link(2, 1, 3, 0, 10.0)
+        for node, explored in zip((0, 3), ends, strict=True):
+            if explored:
+                b.link(node, 1, b.add_node([0.0], "boundary"), 0, 10.0)
+        return b
+
+    visits = [(0, (0, 1)), (1, (0, 1)), (2, (0, 1)), (3, (0, 1)), (2, (0, 1)), (1, (0, 1))]
+    best = _hypothesis(chain((True, True)), visits)
+    runner_up = _hypothesis(chain((True, False)), visits)
+    third = _hypothesis(chain((False, True)), visits)
+    assert disagreements(best, runner_up) == [(3, 1)]
+    assert disagreements(best, third) == [(0, 1)]
+    one, two = Separation(True), Separation(True, rivals=2)
+    assert one.next_slot([best, runner_up, third]) == 1  # towards 2, then 3
+    assert one.plan == [(2, 1), (3, 1)]
+    assert two.next_slot([best, runner_up, third]) == 0  # towards 0
+    assert two.plan == [(0, 1)]

@@ -124,7 +124,8 @@ class HSSLAM:
         self.hypotheses = HypothesisTracker(config, stepper, first)
         self.calibration = CalibrationSchedule(config, odometry.wheelbase)
         self.separation = Separation(
-            config.exploration.separating_moves and config.association.multi_hypothesis
+            config.exploration.separating_moves and config.association.multi_hypothesis,
+            rivals=config.exploration.separation_rivals,
         )
         self.observers: list[Observer] = []
         self.travel_m = 0.0

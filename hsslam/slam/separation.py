@@ -39,10 +39,12 @@ def disagreements(a: MapHypothesis, b: MapHypothesis) -> list[tuple[int, int]]:
 
 
 class Separation:
-    """Plans the moves to the nearest disagreement of the best and the runner-up."""
+    """Plans the moves to the nearest disagreement of the best and the runner-up (or, with
+    ``rivals`` > 1, any of that many likeliest after the best)."""
 
-    def __init__(self, enabled: bool) -> None:
+    def __init__(self, enabled: bool, rivals: int = 1) -> None:
         self.enabled = enabled
+        self.rivals = int(rivals)
         self.plan: list[tuple[int, int]] = []
         self.moves = 0
 
@@ -58,15 +60,15 @@ class Separation:
             self.plan = []
             return None
         if not self.plan or self.plan[0][0] != here:
-            self.plan = self._plan(best, alive[1])
+            self.plan = self._plan(best, alive[1 : 1 + self.rivals])
         if not self.plan:
             return None
         self.moves += 1
         return self.plan.pop(0)[1]
 
     @staticmethod
-    def _plan(best: MapHypothesis, other: MapHypothesis) -> list[tuple[int, int]]:
-        targets = disagreements(best, other)
+    def _plan(best: MapHypothesis, others: list[MapHypothesis]) -> list[tuple[int, int]]:
+        targets = sorted({t for other in others for t in disagreements(best, other)})
         if not targets:
             return []
         dist = best.belief.path_lengths(best.visit.node)
