@@ -16,6 +16,10 @@ and the nearest disagreeing slot by known path in the best hypothesis is the tar
 planner only acts when the best hypothesis' strategy would travel (the robot stands at a
 closed node and is not owed a come-back), so breadth-first exploration and its round trips
 for the PC-method are left alone.
+
+With ``exploration.separation_rivals`` above 1 the target is the nearest disagreement of the
+best with any of that many likeliest rivals (measured on warehouse032 at u = 0.2 with 15: 6
+of 10 maps right, as the runner-up alone, other seeds, and some 15 % more driving).
 """
 
 from __future__ import annotations
