@@ -40,8 +40,10 @@ from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
+from scipy.spatial import cKDTree
 
-from hsslam.backend import PoseGraph, mahalanobis_gate
+from hsslam.associate.odometry import gaussian_log_likelihood
+from hsslam.backend import GateResult, PoseGraph, mahalanobis_gate
 
 #: A hypothesis whose odometry ``d2`` exceeds this is a certainly different place
 #: (p < 1e-20): its scan test measures how often other places look the same.
@@ -203,11 +205,9 @@ class RepeatModel:
         rho = self.rate
         if rho <= 0.0 or not 0.0 < f < 1.0:
             return 0.0
-        if log_odometry_ratio == 0.0:
-            return math.log1p(rho * (1.0 / f - 1.0))
-        return float(
-            np.logaddexp(math.log1p(-rho), math.log(rho) + log_odometry_ratio - math.log(f))
-        )
+        # exp(700) is near the float limit; a copy that much likelier is certain anyway.
+        r = math.exp(min(log_odometry_ratio, 700.0))
+        return math.log1p(rho * (r / f - 1.0))
 
 
 def edge_covariance(cov: np.ndarray, direction: float) -> np.ndarray:
@@ -226,10 +226,7 @@ def log_same_edge(
     d = np.asarray(edge, dtype=float) - np.asarray(other, dtype=float)
     d[2] = _wrap(d[2])
     s = np.asarray(cov, dtype=float) + np.asarray(other_cov, dtype=float)
-    sign, logdet = np.linalg.slogdet(2.0 * math.pi * s)
-    if sign <= 0:
-        return -math.inf
-    return float(-0.5 * d @ np.linalg.solve(s, d) - 0.5 * logdet)
+    return gaussian_log_likelihood(float(d @ np.linalg.solve(s, d)), s)
 
 
 def _lower_bound(passes: int, tests: int) -> float:
@@ -389,16 +386,23 @@ def log_vacancy(
         # The arrival's position with n's relative heading: the innovation is then a pure
         # translation (Logmap exact), and a disk does not care about heading.
         zn = gtsam.Pose2(z.x(), z.y(), xi.between(xn).theta())
-        gate = mahalanobis_gate(xi, xn, joints[n], zn, z_cov)
-        e = gate.innovation[:2]
-        s = gate.innovation_covariance[:2, :2] + w2 * np.eye(2)
-        p = (
-            w2
-            / math.sqrt(float(np.linalg.det(s)))
-            * math.exp(-0.5 * float(e @ np.linalg.solve(s, e)))
-        )
-        total += math.log(max(1.0 - p, MIN_VACANCY))
+        total += _log_apart(mahalanobis_gate(xi, xn, joints[n], zn, z_cov), w2)
     return total
+
+
+def _log_apart(gate: GateResult, w2: float) -> float:
+    """``log(1 - P)``, at least ``log MIN_VACANCY``, with ``P = 2 pi w^2 N(e; 0, S + w^2 I)``
+    the probability that a gate's position innovation ``e`` (covariance ``S``) is within
+    the disk of the window ``w^2`` (:func:`log_vacancy`, :func:`coincidence_terms`)."""
+    e = gate.innovation[:2]
+    s = gate.innovation_covariance[:2, :2] + w2 * np.eye(2)
+    p = w2 / math.sqrt(float(np.linalg.det(s))) * math.exp(-0.5 * float(e @ np.linalg.solve(s, e)))
+    return math.log(max(1.0 - p, MIN_VACANCY))
+
+
+#: A measurement of "the same pose", for :func:`coincidence_terms`'s gate (the joint
+#: marginal carries the uncertainty).
+_POINT = np.diag([1e-9, 1e-9, 1e-9])
 
 
 def coincidence_terms(
@@ -424,34 +428,19 @@ def coincidence_terms(
         xi, xj = graph.estimate(i), graph.estimate(j)
         # j's position with its own relative heading: the innovation is a pure translation.
         delta = (0.0, 0.0, xi.between(xj).theta())
-        gate = graph.mahalanobis_gate(i, j, delta, _POINT)
-        e = gate.innovation[:2]
-        s = gate.innovation_covariance[:2, :2] + w2 * np.eye(2)
-        p = (
-            w2
-            / math.sqrt(float(np.linalg.det(s)))
-            * math.exp(-0.5 * float(e @ np.linalg.solve(s, e)))
-        )
-        out[(i, j)] = math.log(max(1.0 - p, MIN_VACANCY))
+        out[(i, j)] = _log_apart(graph.mahalanobis_gate(i, j, delta, _POINT), w2)
     return out
 
 
 def close_pairs(graph: PoseGraph, within: float) -> set[tuple[int, int]]:
     """The pairs ``(i, j)``, ``i < j``, of map nodes whose position estimates are closer than
     ``within`` (metres)."""
-    from scipy.spatial import cKDTree
-
     ids = np.asarray(graph.nodes())
     if len(ids) < 2:
         return set()
     est = graph.estimates()
     pairs = cKDTree(est[:, :2]).query_pairs(within)
     return {(int(min(ids[a], ids[b])), int(max(ids[a], ids[b]))) for a, b in pairs}
-
-
-#: A measurement of "the same pose", for :func:`coincidence_terms`'s gate (the joint
-#: marginal carries the uncertainty).
-_POINT = np.diag([1e-9, 1e-9, 1e-9])
 
 
 def _wrap(angle):

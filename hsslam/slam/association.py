@@ -222,7 +222,10 @@ class Association:
         nodes (:func:`~hsslam.associate.novelty.coincidence_terms`): the pairs whose
         estimates are closer than the 10th-percentile edge (twice the vacancy's radius) and
         those charged before; stores them in ``h.exclusion`` and returns the change of their
-        sum (what ``h``'s score gains, a negative number where two nodes came together)."""
+        sum (what ``h``'s score gains, a negative number where two nodes came together).
+        The radius is the arrival's: ``_edge_lengths`` lists a hypothesis' edges once per
+        arrival, so one advanced in place is measured without the edge it just drove (the
+        pinned runs hold that; asking the belief afresh moves them)."""
         lengths = self._edge_lengths(h)
         if len(lengths) < 5:
             return 0.0

@@ -159,10 +159,16 @@ class HSSLAM:
                 f"current node (degree {len(visit.slot_of)})"
             )
         odo, cov = self.odometry.relative_pose(traversal.encoders)
-        edge = edge_frame(odo, float(self._departure.edge_angles[traversal.slot]))
-        log_edge = None if self.edge_prior is None else self.edge_prior.log_density(edge, cov)
         direction = float(self._departure.edge_angles[traversal.slot])
-        shape = (edge, edge_covariance(cov, direction))
+        edge = edge_frame(odo, direction)
+        log_edge = None if self.edge_prior is None else self.edge_prior.log_density(edge, cov)
+        # The edge's shape predicts a copy's (association.repeat_odometry); nothing reads it
+        # otherwise.
+        shape = (
+            (edge, edge_covariance(cov, direction))
+            if self.config.association.repeat_odometry
+            else None
+        )
         self._step_hypotheses(traversal, visit, odo, cov, log_edge, shape)
         if self.hypotheses.revived and self.calibration.calibrations:
             # Revived hypotheses were pruned under an older odometry model, perhaps.
