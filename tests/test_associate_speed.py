@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import chi2
@@ -29,6 +30,7 @@ from hsslam.associate.deterministic import alignments_per_candidate, fit_shift
 from hsslam.associate.records import Alignment, wrap
 from hsslam.backend import PoseGraph
 from hsslam.backend.gate import chi2_sf
+from hsslam.errors import BackendError
 from hsslam.robot.records import Observation, Scan
 
 EMPTY_SCAN = Scan(np.full(8, np.inf), -math.pi, math.pi / 4, 30.0)
@@ -301,3 +303,22 @@ def test_joint_marginals_in_chunks_match_the_pair_queries(monkeypatch):
     assert sorted(many) == [1, 2, 3, 4, 5]
     for j, joint in many.items():
         np.testing.assert_allclose(joint, g.joint_marginal(0, j), rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("max_keys", [2, 3, 128])
+def test_pair_marginals_match_the_pair_queries_in_any_grouping(monkeypatch, max_keys):
+    """Many pairs from few queries (the exclusion's coincidence terms): each pair's 6x6 is
+    its own query's, ordered as asked, whatever the grouping of keys."""
+    import hsslam.backend.pose_graph as pg
+
+    monkeypatch.setattr(pg, "MAX_JOINT_KEYS", max_keys)
+    g = small_loop()
+    g.add_between(5, 0, (10.0, 0.0, math.pi / 3), np.diag([0.04, 0.04, 1e-3]))
+    pairs = [(0, 5), (3, 1), (2, 4), (5, 0), (1, 2)]
+    many = g.pair_marginals(pairs)
+    assert list(many) == pairs
+    for (i, j), joint in many.items():
+        np.testing.assert_allclose(joint, g.joint_marginal(i, j), rtol=1e-9, atol=1e-15)
+    assert g.pair_marginals([]) == {}
+    with pytest.raises(BackendError, match="two distinct nodes"):
+        g.pair_marginals([(2, 2)])

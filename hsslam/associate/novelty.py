@@ -424,11 +424,15 @@ def coincidence_terms(
     places apart pays nothing."""
     w2 = 0.5 * radius * radius
     out: dict[tuple[int, int], float] = {}
-    for i, j in pairs:
+    joints = graph.pair_marginals(pairs)
+    for (i, j), joint in joints.items():
         xi, xj = graph.estimate(i), graph.estimate(j)
         # j's position with its own relative heading: the innovation is a pure translation.
-        delta = (0.0, 0.0, xi.between(xj).theta())
-        out[(i, j)] = _log_apart(graph.mahalanobis_gate(i, j, delta, _POINT), w2)
+        # The gate is called directly (its arguments are the graph's own, already valid):
+        # the same numbers as ``graph.mahalanobis_gate`` without its argument checks.
+        delta = gtsam.Pose2(0.0, 0.0, xi.between(xj).theta())
+        gate = mahalanobis_gate(xi, xj, joint, delta, _POINT)
+        out[(i, j)] = _log_apart(gate, w2)
     return out
 
 

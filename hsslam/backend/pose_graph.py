@@ -38,6 +38,18 @@ _INDETERMINATE = re.compile(r"Indetermina\w+ linear system.*?near variable\s+(\d
 #: Most keys in one joint-marginal query of :meth:`PoseGraph.joint_marginals`.
 MAX_JOINT_KEYS = 128
 
+
+def _pair_block(joint, i: int, j: int) -> np.ndarray:
+    """The 6x6 joint covariance of ``(x_i, x_j)`` (blocks ordered ``i`` then ``j``) from a
+    gtsam ``JointMarginal`` holding both keys."""
+    out = np.empty((6, 6))
+    out[:3, :3] = joint.at(i, i)
+    out[:3, 3:] = joint.at(i, j)
+    out[3:, :3] = joint.at(j, i)
+    out[3:, 3:] = joint.at(j, j)
+    return out
+
+
 #: Gauge prior used by :meth:`PoseGraph.from_g2o` (g2o files carry none): 1 mm, 1 mrad.
 DEFAULT_GAUGE_COV = np.diag([1e-6, 1e-6, 1e-6])
 
@@ -405,9 +417,7 @@ class PoseGraph:
             except RuntimeError as exc:
                 raise self._as_backend_error(exc, "joint marginal") from None
             # fullMatrix() orders blocks by sorted key, not by the order asked for.
-            cached = np.block(
-                [[joint.at(i, i), joint.at(i, j)], [joint.at(j, i), joint.at(j, j)]]
-            ).astype(float)
+            cached = _pair_block(joint, i, j)
             self._joint_cache[(i, j)] = cached
         return cached.copy()
 
@@ -438,11 +448,47 @@ class PoseGraph:
                 joint = self._isam.jointMarginalCovariance([i, *chunk])
             except RuntimeError as exc:
                 raise self._as_backend_error(exc, "joint marginal") from None
-            ii = joint.at(i, i)
             for j in chunk:
-                out[j] = np.block([[ii, joint.at(i, j)], [joint.at(j, i), joint.at(j, j)]]).astype(
-                    float
+                out[j] = _pair_block(joint, i, j)
+        return out
+
+    def pair_marginals(self, pairs: Iterable[tuple[int, int]]) -> dict[tuple[int, int], np.ndarray]:
+        """6x6 joint covariances of many pairs ``(x_i, x_j)`` from few iSAM2 queries.
+
+        The pairs' keys are asked for together (in groups of at most ``MAX_JOINT_KEYS``
+        keys), as :meth:`joint_marginals` does for one node against many; the numbers agree
+        with :meth:`joint_marginal`'s to about 1e-12 relative and do not feed its cache.
+
+        Returns
+        -------
+        dict
+            ``(i, j) -> 6x6`` (blocks ordered ``i`` then ``j``, body frames) for each pair.
+        """
+        todo = []
+        for i, j in pairs:
+            i = self._require_node(as_node(i, "pairs"), "pairs")
+            j = self._require_node(as_node(j, "pairs"), "pairs")
+            if i == j:
+                raise BackendError(
+                    f"pairs: a joint marginal needs two distinct nodes, got {i} twice"
                 )
+            todo.append((i, j))
+        out: dict[tuple[int, int], np.ndarray] = {}
+        group: list[tuple[int, int]] = []
+        keys: set[int] = set()
+        for pair in [*todo, None]:
+            if pair is not None and len(keys | set(pair)) <= MAX_JOINT_KEYS:
+                group.append(pair)
+                keys.update(pair)
+                continue
+            if group:
+                try:
+                    joint = self._isam.jointMarginalCovariance(sorted(keys))
+                except RuntimeError as exc:
+                    raise self._as_backend_error(exc, "joint marginal") from None
+                for i, j in group:
+                    out[(i, j)] = _pair_block(joint, i, j)
+            group, keys = ([pair], set(pair)) if pair is not None else ([], set())
         return out
 
     def mahalanobis_gate(self, i: int, j: int, delta: PoseLike, cov: np.ndarray) -> GateResult:
