@@ -153,6 +153,17 @@ class AssociationConfig(_Section):
         node an earlier drive missed and the robot stands at it (a new node splitting the
         edge); :meth:`hsslam.slam.stepper.HypothesisStepper._missed`. The simulator's
         ``--missed-nodes`` is the truth.
+    degree_errors
+        The probability that the robot misreads one branch at an arrival (0: never, the
+        paper's assumption), as its owner states it: a real branch not seen, or a false one
+        seen. An arrival whose degree is one off a node's may then be that node: a known
+        move so aligned, or a match whose scan passes (MLDA's deterministic layer offers
+        such alignments, :func:`hsslam.associate.deterministic.misread_alignments`), scored
+        ``log(degree_errors / 2)`` for the misread. What the map makes of it
+        (:meth:`hsslam.slam.stepper.HypothesisStepper._settle_branches`): a branch seen where
+        the node has no slot becomes an unexplored slot (false, the robot drives a short
+        dead end, or does not see it again); an unexplored slot not seen at two visits in a
+        row is dropped. The simulator's ``--degree-errors`` is the truth.
     new_place_test
         Keep a hypothesis that passed every layer only when it explains the odometry better
         than a new place that looks the same would (:mod:`hsslam.associate.novelty`).
@@ -370,6 +381,8 @@ class AssociationConfig(_Section):
     stop_sigma: float = Field(0.0, ge=0.0, le=100.0)
     # A probability in [0, 0.5]: a robot that misses half its junctions is not following a GVG.
     missed_nodes: float = Field(0.0, ge=0.0, le=0.5)
+    # A probability in [0, 0.5]: a robot that misreads half its junctions sees no GVG.
+    degree_errors: float = Field(0.0, ge=0.0, le=0.5)
     # A share of beams in [0, 0.25]: beyond, the test would leave out half its residuals.
     scan_clutter: float = Field(0.0, ge=0.0, le=0.25)
     new_place_test: bool = True

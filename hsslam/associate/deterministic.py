@@ -18,7 +18,7 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from hsslam.associate.records import Alignment, AssociationError, NodeSignature, wrap
+from hsslam.associate.records import NO_SLOT, Alignment, AssociationError, NodeSignature, wrap
 from hsslam.robot.records import Observation
 
 #: Default number of standard deviations of the angle tolerance. With the residual of each
@@ -178,6 +178,101 @@ def deterministic_alignments(
     """
     (found,) = alignments_per_candidate(obs, [(sig, entry_slots)], angle_tol)
     return found
+
+
+def misread_alignments(
+    obs: Observation,
+    sig: NodeSignature,
+    angle_tol: float,
+    entry_slots: Iterable[int] | None = None,
+    both: bool = False,
+    new_entry: bool = False,
+) -> list[Alignment]:
+    """Alignments of an observation that misread one branch: one edge more than ``sig`` has
+    slots (a branch seen where the node has none: a false one now, or a real one the node
+    was made without), or one fewer (a branch not seen now); with ``both``, of the same
+    degree, one edge without a slot and one slot without an edge (two misreads). With
+    ``new_entry`` the arrival edge may be the one without a slot (an exploring arrival
+    through a branch the node was made without: it enters through a new slot, whatever
+    ``entry_slots`` say).
+
+    The edge or slot left out is tried in turn, and the rest must align as
+    :func:`deterministic_alignments` aligns them (same type, every residual within
+    ``angle_tol``, the arrival edge at one of ``entry_slots``). The arrival edge is left
+    out only with ``new_entry`` (it is a real branch: the robot came through it), and an
+    edge left out must be farther than
+    ``angle_tol`` from every slot under the fitted heading (else it is a slot seen twice).
+    Returns ``Alignment`` records whose ``slot_of`` holds :data:`NO_SLOT` for the edge left
+    out, or whose ``unseen`` names the slot left out, by increasing residual; empty when the
+    degrees do not differ by one.
+    """
+    edges = _check_observation(obs, angle_tol)
+    if sig.node_type != obs.node_type:
+        return []
+    entries = None if entry_slots is None else tuple(int(e) for e in entry_slots)
+    d, k = obs.degree, sig.degree
+    if d == k + 1 and k >= 1:
+        out = _extra_edge(obs, edges, sig, angle_tol, entries, new_entry)
+    elif d == k - 1 and d >= 1:
+        out = [
+            Alignment(a.heading, tuple(keep[j] for j in a.slot_of), a.residual, unseen=(s,))
+            for s, keep, sub, sub_entries in _without_each_slot(sig, entries)
+            for a in deterministic_alignments(obs, sub, angle_tol, sub_entries)
+        ]
+    elif d == k and both and k >= 2:
+        out = [
+            Alignment(
+                a.heading,
+                tuple(NO_SLOT if j == NO_SLOT else keep[j] for j in a.slot_of),
+                a.residual,
+                unseen=(s,),
+            )
+            for s, keep, sub, sub_entries in _without_each_slot(sig, entries)
+            for a in _extra_edge(obs, edges, sub, angle_tol, sub_entries, False)
+        ]
+    else:
+        out = []
+    return sorted(out, key=lambda a: a.residual)
+
+
+def _extra_edge(
+    obs: Observation,
+    edges: np.ndarray,
+    sig: NodeSignature,
+    angle_tol: float,
+    entries: tuple[int, ...] | None,
+    new_entry: bool,
+) -> list[Alignment]:
+    """:func:`misread_alignments` of an observation with one edge more than ``sig``."""
+    slots = np.asarray(sig.slot_angles, dtype=float)
+    arrival = obs.arrival_index
+    out = []
+    for f in range(obs.degree):
+        enters = f == arrival
+        if enters and not new_entry:
+            continue
+        keep = [m for m in range(obs.degree) if m != f]
+        index = None if arrival is None or enters else arrival - (arrival > f)
+        sub = Observation(sig.degree, obs.node_type, edges[keep], index, obs.scan)
+        for a in deterministic_alignments(sub, sig, angle_tol, None if enters else entries):
+            if np.min(np.abs(wrap(slots - wrap(edges[f] + a.heading)))) <= angle_tol:
+                continue  # (a slot seen twice, not a branch of its own)
+            out.append(Alignment(a.heading, (*a.slot_of[:f], NO_SLOT, *a.slot_of[f:]), a.residual))
+    return out
+
+
+def _without_each_slot(sig: NodeSignature, entries: tuple[int, ...] | None):
+    """For each slot ``s`` of ``sig``: ``s``, the slots kept, the signature without ``s``
+    and the entry slots among the kept ones (renumbered; skipped when none is left)."""
+    k = sig.degree
+    for s in range(k):
+        keep = [j for j in range(k) if j != s]
+        sub_entries = None
+        if entries is not None:
+            sub_entries = tuple(keep.index(e) for e in entries if e != s and 0 <= e < k)
+            if not sub_entries:
+                continue
+        yield s, keep, NodeSignature(sig.slot_angles[keep], sig.node_type, sig.scan), sub_entries
 
 
 def alignments_per_candidate(

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-from hsslam.associate.deterministic import alignments_per_candidate
+from hsslam.associate.deterministic import alignments_per_candidate, misread_alignments
 from hsslam.associate.novelty import FAR_D2
 from hsslam.associate.odometry import OdometryTest
 from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
@@ -51,9 +51,11 @@ def _probability(name: str, value: float) -> float:
 
 
 def _deterministic_layer(
-    obs: Observation, cands: list[Candidate], angle_tol: float
+    obs: Observation, cands: list[Candidate], angle_tol: float, misread: bool = False
 ) -> list[Hypothesis]:
-    """Every (candidate, alignment) the deterministic test keeps, odometry fields NaN."""
+    """Every (candidate, alignment) the deterministic test keeps, odometry fields NaN; with
+    ``misread``, then those that misread one branch
+    (:func:`~hsslam.associate.deterministic.misread_alignments`)."""
     if not cands:
         return []
     # All candidates' cyclic shifts in one numpy evaluation (same alignments, same order, as
@@ -61,11 +63,21 @@ def _deterministic_layer(
     per_candidate = alignments_per_candidate(
         obs, [(c.signature, c.entry_slots) for c in cands], angle_tol
     )
-    return [
+    out = [
         Hypothesis(cand.node, alignment, math.nan, math.nan)
         for cand, alignments in zip(cands, per_candidate, strict=True)
         for alignment in alignments
     ]
+    if misread:
+        out += [
+            Hypothesis(cand.node, alignment, math.nan, math.nan)
+            for cand in cands
+            if abs(cand.signature.degree - obs.degree) == 1
+            for alignment in misread_alignments(
+                obs, cand.signature, angle_tol, cand.entry_slots, new_entry=True
+            )
+        ]
+    return out
 
 
 def _odometry_layer(
@@ -90,7 +102,8 @@ def _odometry_layer(
         tested_all.append(tested)
         if p > gamma_o:
             odo.append((tested, by_node[hyp.node]))
-        far.append((tested, by_node[hyp.node]))
+        if not hyp.alignment.misread:  # (another degree: not what look-alikes are counted by)
+            far.append((tested, by_node[hyp.node]))
     return odo, _certainly_other_places(far), tested_all
 
 
@@ -154,6 +167,7 @@ def mlda(
     log_new_place: float | None = None,
     far_scan_tests: int = 0,
     scan_cache: ScanCache | None = None,
+    misread: bool = False,
 ) -> Decision:
     """Associate an arrival observation with one of the candidate nodes, or with a new node.
 
@@ -193,6 +207,13 @@ def mlda(
         the odometry puts beyond ``FAR_D2``; the nearest of them, each under its likeliest
         alignment) and report in ``Decision.far_scan`` whether each passed: evidence of how
         alike different places look. Only with ``use_scan``.
+    misread
+        Also offer the candidates under alignments that misread one branch (a degree one
+        off, :func:`~hsslam.associate.deterministic.misread_alignments`); such a hypothesis
+        is kept only when its scan passes (the place must look the same where its branches
+        did not). The arrival may then enter through a branch the node has no slot for (a
+        branch the node was made without); a candidate with no unexplored slot to offer
+        (``entry_slots`` empty) is offered only so.
 
     Returns
     -------
@@ -205,7 +226,7 @@ def mlda(
     nodes = [c.node for c in cands]
     if len(set(nodes)) != len(nodes):
         raise AssociationError(f"candidates: node ids must be distinct, got {nodes}")
-    det = _deterministic_layer(obs, cands, angle_tol)
+    det = _deterministic_layer(obs, cands, angle_tol, misread)
     odo, far, tested_all = _odometry_layer(det, cands, odometry, gamma_o)
 
     def scan_p(hyp: Hypothesis, cand: Candidate) -> float:
@@ -236,6 +257,8 @@ def mlda(
             passing.append(hyp)
             continue
         p_scan = scan_p(hyp, cand)
+        if hyp.alignment.misread and not p_scan > gamma_s:
+            continue
         scored = Hypothesis(
             hyp.node, hyp.alignment, hyp.d2, hyp.p_odometry, p_scan, hyp.log_likelihood
         )

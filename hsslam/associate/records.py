@@ -74,6 +74,10 @@ class NodeSignature:
         return cls(slot_angles=obs.edge_angles, node_type=obs.node_type, scan=obs.scan)
 
 
+#: ``Alignment.slot_of`` of an observed edge that the candidate has no slot for.
+NO_SLOT = -1
+
+
 @dataclass(frozen=True)
 class Alignment:
     """An observation aligned with a candidate node's slots.
@@ -83,14 +87,26 @@ class Alignment:
     heading
         Robot heading in the candidate's node frame (radians, ``[-pi, pi)``).
     slot_of
-        ``slot_of[m]`` is the candidate slot of the observation's edge ``m`` (a cyclic shift).
+        ``slot_of[m]`` is the candidate slot of the observation's edge ``m`` (a cyclic shift);
+        :data:`NO_SLOT` for an edge the candidate has no slot for (a misread branch, see
+        :func:`~hsslam.associate.deterministic.misread_alignments`).
     residual
         Largest absolute angle residual after fitting ``heading`` (radians).
+    unseen
+        The candidate's slots that no edge of the observation stands for (a branch not seen;
+        empty unless misread).
     """
 
     heading: float
     slot_of: tuple[int, ...]
     residual: float
+    unseen: tuple[int, ...] = ()
+
+    @property
+    def misread(self) -> int:
+        """How many branches this alignment takes as misread: edges without a slot plus
+        slots without an edge (0 for an exact one)."""
+        return self.slot_of.count(NO_SLOT) + len(self.unseen)
 
     def entry_slot(self, arrival_index: int) -> int:
         """The candidate slot the robot entered through."""

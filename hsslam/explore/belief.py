@@ -183,6 +183,42 @@ class MapBelief:
         self._open.discard(drop)
         self._version += 1
 
+    def reslot(self, n: int, slot_angles: Iterable[float], old_to_new: Mapping[int, int]) -> None:
+        """Give node ``n`` new slots (a branch found or found false): ``slot_angles`` are the
+        new slot directions (counter-clockwise), ``old_to_new`` sends each old slot that is
+        kept to its new index. Every explored slot must be kept (only unexplored ones may go);
+        new slots are unexplored. Links through ``n`` are renumbered at both ends. Validation
+        happens before any change."""
+        node = self._node(n)
+        angles = tuple(float(a) for a in np.asarray(list(slot_angles), dtype=float).ravel())
+        _check_ccw(angles)
+        moves = {int(o): int(k) for o, k in old_to_new.items()}
+        for o, k in moves.items():
+            self._check_slot(n, o)
+            if not 0 <= k < len(angles):
+                raise ExploreError(f"belief: reslot {n}: new slot {k} out of range ({len(angles)})")
+        if len(set(moves.values())) != len(moves):
+            raise ExploreError(f"belief: reslot {n}: {moves} maps two slots to one")
+        for o, link in enumerate(node.links):
+            if link is not None and o not in moves:
+                raise ExploreError(f"belief: reslot {n}: explored slot {o} must be kept")
+        links: list[SlotLink | None] = [None] * len(angles)
+        for o, k in moves.items():
+            link = node.links[o]
+            if link is not None:
+                far = moves[link.slot] if link.node == n else link.slot
+                links[k] = SlotLink(link.node, far, link.length)
+        for k, link in enumerate(links):
+            if link is not None and link.node != n:
+                self._nodes[link.node].links[link.slot] = SlotLink(n, k, link.length)
+        node.angles, node.links = angles, links
+        node.n_unexplored = sum(link is None for link in links)
+        if node.n_unexplored:
+            self._open.add(n)
+        else:
+            self._open.discard(n)
+        self._version += 1
+
     def remove_node(self, n: int) -> None:
         """Delete node ``n`` and unlink everything it was linked to (the far ends become
         unexplored), e.g. to undo a provisional new node."""

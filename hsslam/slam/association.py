@@ -165,9 +165,12 @@ class Association:
         test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree, dof)
         if cfg.multi_hypothesis and cfg.new_place_prior == "edges":
             self._vacancies[id(h)] = (h, self._log_vacancy(h, test, t.arrival.degree))
+        candidates = self.candidates(h, visit.node, depart_slot)
+        if cfg.degree_errors > 0.0:
+            candidates += self._missing_branch_candidates(h, t, visit.node, candidates)
         return mlda(
             t.arrival,
-            self.candidates(h, visit.node, depart_slot),
+            candidates,
             test,
             angle_tol=self.angle_tol,
             sigma_range=self.range_sigma,
@@ -179,7 +182,36 @@ class Association:
             log_new_place=self.log_new_place(h),
             far_scan_tests=cfg.far_scan_tests if cfg.new_place_test else 0,
             scan_cache=self._scans,
+            misread=cfg.degree_errors > 0.0,
         )
+
+    def _missing_branch_candidates(
+        self, h: MapHypothesis, t: Traversal, here: int, offered: list[Candidate]
+    ) -> list[Candidate]:
+        """Closed nodes the arrival may enter through a branch they were made without
+        (``association.degree_errors``): one slot fewer than the arrival's edges, of its type,
+        within twice the traversal's length of the departure (the odometry gate decides;
+        this only bounds its work). Offered with no entry slot
+        (:func:`~hsslam.associate.deterministic.misread_alignments`' ``new_entry``)."""
+        obs = t.arrival
+        taken = {c.node for c in offered}
+        reach = 2.0 * float(np.abs(t.encoders.sum(axis=1)).sum() / 2.0)
+        at = h.graph.estimate(here)
+        out = []
+        for node in h.belief.node_ids:
+            sig = h.signatures[node]
+            if node in taken or sig.degree != obs.degree - 1 or sig.node_type != obs.node_type:
+                continue
+            pose = h.graph.estimate(node)
+            if math.hypot(pose.x() - at.x(), pose.y() - at.y()) <= reach:
+                out.append(Candidate(node, sig, ()))
+        return out
+
+    def misread_penalty(self, alignment: Alignment) -> float:
+        """``log(degree_errors / 2)`` for each branch ``alignment`` takes as misread (one
+        kind of misread of the two, at the stated rate); 0 for an exact alignment."""
+        n = alignment.misread
+        return n * math.log(0.5 * self.cfg.degree_errors) if n else 0.0
 
     def candidates(self, h: MapHypothesis, here: int, depart_slot: int) -> list[Candidate]:
         """Open nodes with an unexplored slot the robot may have entered through (RNNA's
@@ -307,7 +339,12 @@ class Association:
         :class:`Continuation` (``chain``) of a look-alike, the repeat credit
         (:meth:`~hsslam.associate.novelty.RepeatModel.credit`)."""
         matches = [
-            Interpretation(m.node, m.alignment, _finite(m.log_likelihood)) for m in decision.scanned
+            Interpretation(
+                m.node,
+                m.alignment,
+                _finite(m.log_likelihood) + self.misread_penalty(m.alignment),
+            )
+            for m in decision.scanned
         ]
         matches += self._near_misses(decision)
         log_place = EdgePrior.mix(log_edge, self.log_place(h))

@@ -146,7 +146,14 @@ class HSSLAM:
         slot = self.separation.next_slot(self.hypotheses.alive)
         if slot is None:
             slot = h.strategy.next_move(h.belief, visit.node, h.arrived_via)
-        return None if slot is None else visit.slot_of.index(slot)
+        if slot is None:
+            return None
+        if slot not in visit.slot_of and h.arrived_via in visit.slot_of:
+            # A branch not seen at this visit (association.degree_errors): drive back the
+            # way the robot came, and the strategy plans again from there.
+            h.strategy.reset()
+            slot = h.arrived_via
+        return visit.slot_of.index(slot)
 
     def process(self, traversal: Traversal) -> Arrival:
         """Take one traversal record: associate its arrival in every live hypothesis, prune,

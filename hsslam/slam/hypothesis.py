@@ -22,7 +22,7 @@ Only differences between live hypotheses mean anything, so a lone hypothesis is 
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -87,6 +87,10 @@ class MapHypothesis:
     #: The edge-frame odometry and its covariance of the latest drive out of each (node,
     #: slot) (``association.repeat_odometry``): what a copy of that edge is predicted by.
     edge_shapes: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    #: Unexplored slots not seen at the latest visits (``association.degree_errors``):
+    #: (node, slot) -> visits in a row (:meth:`~hsslam.slam.stepper.HypothesisStepper.
+    #: _settle_branches` drops a slot at two).
+    unseen: dict[tuple[int, int], int] = field(default_factory=dict)
 
     @classmethod
     def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
@@ -116,7 +120,33 @@ class MapHypothesis:
             lineage=self.lineage,
             exclusion=dict(self.exclusion),
             edge_shapes=dict(self.edge_shapes),
+            unseen=dict(self.unseen),
         )
+
+    def reslot(self, node: int, slot_angles: np.ndarray, old_to_new: dict[int, int]) -> None:
+        """Give map node ``node`` new slots (``slot_angles``, counter-clockwise, node frame),
+        each old slot kept going to ``old_to_new[slot]`` (see
+        :meth:`~hsslam.explore.MapBelief.reslot`); everything that names its slots follows:
+        the signature, the robot's visit when it is there, the edge shapes and the unseen
+        counts. A look-alike note (:attr:`alias`) naming the node is dropped."""
+        self.belief.reslot(node, slot_angles, old_to_new)
+        sig = self.signatures[node]
+        self.signatures[node] = NodeSignature(np.asarray(slot_angles), sig.node_type, sig.scan)
+        self.alias = {n: a for n, a in self.alias.items() if n != node and a[0] != node}
+
+        def moved(key: tuple[int, int]) -> tuple[int, int] | None:
+            n, slot = key
+            if n != node:
+                return key
+            return (n, old_to_new[slot]) if slot in old_to_new else None
+
+        self.edge_shapes = {k2: v for k, v in self.edge_shapes.items() if (k2 := moved(k))}
+        self.unseen = {k2: v for k, v in self.unseen.items() if (k2 := moved(k))}
+        if self.visit is not None and self.visit.node == node:
+            slots = tuple(old_to_new[s] for s in self.visit.slot_of)
+            self.visit = replace(self.visit, slot_of=slots)
+            if self.arrived_via is not None:
+                self.arrived_via = old_to_new[self.arrived_via]
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:
         """Record an arrival and put the robot at ``visit``."""

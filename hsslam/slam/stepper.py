@@ -37,13 +37,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hsslam.associate import Alignment, Decision
+from hsslam.associate import Alignment, Decision, NodeSignature
+from hsslam.associate.deterministic import misread_alignments
 from hsslam.associate.odometry import innovation_log_likelihood
-from hsslam.associate.records import wrap
+from hsslam.associate.records import NO_SLOT, wrap
 from hsslam.backend import GateResult
 from hsslam.config import SLAMConfig
 from hsslam.records import Arrival
-from hsslam.robot.records import Traversal
+from hsslam.robot.records import Observation, Traversal
 from hsslam.slam.association import Association, Continuation, Interpretation
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.hypothesis import MapHypothesis
@@ -52,6 +53,10 @@ from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.planarity import genus
 from hsslam.slam.records import SLAMError, Visit
 from hsslam.slam.robust import RobustAssociator
+
+#: An unexplored slot not seen at this many visits in a row is dropped
+#: (``association.degree_errors``, :meth:`HypothesisStepper._settle_branches`).
+UNSEEN_DROP = 2
 
 #: A known move whose odometry innovation has a p-value below this may have passed through a
 #: node undetected (``association.missed_nodes``): its alternatives are forked and scored.
@@ -235,7 +240,7 @@ class HypothesisStepper:
         index = m.t.arrival.arrival_index
         if match is None or index is None:  # (an arrival always has its index)
             return None
-        if h.belief.is_explored(match[0], match[1].entry_slot(index)):
+        if _entry_taken(h, match[0], match[1], index):
             return None
         trial = h.fork()
         arrival = Arrival(m.t.step, True, "match", -1, dict(decision.counts))
@@ -259,6 +264,13 @@ class HypothesisStepper:
         cfg = self.config.association
         miss = cfg.missed_nodes if cfg.multi_hypothesis else 0.0
         alignment = self.frontend.known_alignment(t.arrival, h.signatures[node], entry)
+        if (
+            cfg.degree_errors > 0.0
+            and node != h.visit.node
+            and (alignment is None or alignment.residual > self.association.angle_tol)
+        ):
+            # Another degree, or the same with edges that do not fit: a misread, or two.
+            alignment = self._misread_known(t.arrival, h.signatures[node], entry) or alignment
         if alignment is None:
             alternatives = self._missed(h, m, node, entry) if miss > 0.0 else []
             if alternatives:
@@ -283,6 +295,7 @@ class HypothesisStepper:
                 self.forks += len(alternatives)
             if several or alternatives:
                 h.score += self._known_score(h, m, node, alignment, gate)
+                h.score += self.association.misread_penalty(alignment)
                 if gate.p_value <= cfg.gamma_o and (flag or alternatives):
                     h.flag = "chi2"
         if (
@@ -291,8 +304,68 @@ class HypothesisStepper:
             and self.association.known_scan_fails(t.arrival, h.signatures[node], alignment.heading)
         ):
             h.flag = "scan"
+        if cfg.degree_errors > 0.0:
+            alignment = self._settle_branches(h, node, alignment, t.arrival)
         self._move_known(h, m, node, alignment)
         return [h, *alternatives]
+
+    def _misread_known(
+        self, obs: Observation, signature: NodeSignature, entry: int
+    ) -> Alignment | None:
+        """The best alignment of a known move's arrival that misread one branch
+        (``association.degree_errors``), or None."""
+        found = misread_alignments(obs, signature, self.association.angle_tol, (entry,), both=True)
+        return found[0] if found else None
+
+    def _settle_branches(
+        self, h: MapHypothesis, node: int, alignment: Alignment, obs: Observation
+    ) -> Alignment:
+        """What an arrival at ``node`` under ``alignment`` says of its branches
+        (``association.degree_errors``), applied to ``h``; returns the alignment in the
+        node's slots after.
+
+        - An edge seen where the node has no slot (:data:`NO_SLOT`) becomes an unexplored
+          slot in its direction: a branch the node was made without, or a false one, which
+          the robot, driving it, finds to be a short dead end (a place of its own), or does
+          not see again.
+        - An unexplored slot not seen at :data:`UNSEEN_DROP` visits in a row is dropped (a
+          false branch seen when the node was made); a real branch hidden twice in a row, at
+          ``(P / 2 / (deg - 1))^2`` a visit, comes back as a slot when it is seen again or
+          driven into from its other end. Explored slots are never dropped.
+
+        Why. Without it the first misread ends the run (varied world, u = 0.2,
+        ``--degree-errors 0.02``: 10 of 10 runs contradicted within 6-142 traversals), or a
+        false slot keeps its node open for good."""
+        slots = h.signatures[node].slot_angles
+        seen = {s for s in alignment.slot_of if s != NO_SLOT}
+        for s in seen:
+            h.unseen.pop((node, s), None)
+        drop = []
+        for s in range(len(slots)):
+            if s in seen or h.belief.neighbour(node, s) is not None:
+                continue
+            count = h.unseen.get((node, s), 0) + 1
+            if count >= UNSEEN_DROP:
+                drop.append(s)
+            else:
+                h.unseen[(node, s)] = count
+        added = [m for m, s in enumerate(alignment.slot_of) if s == NO_SLOT]
+        if not drop and not added:
+            return alignment
+        order = [(float(a), "old", s) for s, a in enumerate(slots) if s not in drop]
+        order += [(wrap(float(obs.edge_angles[m]) + alignment.heading), "new", m) for m in added]
+        order.sort(key=lambda item: item[0])
+        old_to_new: dict[int, int] = {}
+        new_of_edge: dict[int, int] = {}
+        for k, (_, kind, i) in enumerate(order):
+            (old_to_new if kind == "old" else new_of_edge)[i] = k
+        h.reslot(node, np.array([a for a, _, _ in order]), old_to_new)
+        slot_of = tuple(
+            new_of_edge[m] if s == NO_SLOT else old_to_new[s]
+            for m, s in enumerate(alignment.slot_of)
+        )
+        unseen = tuple(old_to_new[s] for s in alignment.unseen if s in old_to_new)
+        return Alignment(alignment.heading, slot_of, alignment.residual, unseen)
 
     def _known_gate(
         self, h: MapHypothesis, m: _Move, node: int, alignment: Alignment
@@ -411,6 +484,8 @@ class HypothesisStepper:
         for i in interpretations:
             node, alignment = i.node, i.alignment
             entry = index if node is None else alignment.entry_slot(index)
+            if node is not None and alignment.misread:
+                continue  # (a misread beside a missed node: not modelled)
             if node is not None and (h.belief.is_explored(node, entry) or (node, entry) == hang):
                 # (The edge hangs from that very slot: an edge cannot end where it starts.
                 # MLDA's candidates leave out only the departure's slot, not the hang's.)
@@ -461,7 +536,9 @@ class HypothesisStepper:
         the arrival was matched."""
         t = m.t
         index = t.arrival.arrival_index
-        if match is not None and h.belief.is_explored(match[0], match[1].entry_slot(index)):
+        if match is not None and match[1].misread and match[0] == m.visit.node:
+            match, outcome = None, "new"  # (as in _branch)
+        if match is not None and _entry_taken(h, match[0], match[1], index):
             # Only the naive variant (candidates="all") can propose this: a node entered
             # through an edge it already knows cannot be reached through an unexplored one.
             match, outcome = None, "new"
@@ -516,6 +593,9 @@ class HypothesisStepper:
         arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
         if not self.backend.close(h, t, m.visit, arrive, m.odo, m.cov, undo=undo):
             return False
+        if self.config.association.degree_errors > 0.0:
+            alignment = self._settle_branches(h, node, alignment, t.arrival)
+            arrive = self.frontend.arrival_visit(node, alignment, t.arrival.degree)
         index = t.arrival.arrival_index
         _link(h, m, node, alignment.entry_slot(index), hang, length, tail)
         h.arrive(replace(arrival, map_node=node), arrive, index)
@@ -535,7 +615,12 @@ class HypothesisStepper:
         kept = [
             i
             for i in interpretations
-            if i.node is None or not h.belief.is_explored(i.node, i.alignment.entry_slot(index))
+            if i.node is None
+            or not (
+                _entry_taken(h, i.node, i.alignment, index)
+                # (a misread back onto the departure node would renumber the slot driven)
+                or (i.alignment.misread and i.node == m.visit.node)
+            )
         ]
         if len(kept) <= 1:
             match = (kept[0].node, kept[0].alignment) if kept and kept[0].node is not None else None
@@ -664,6 +749,13 @@ def _link(
     if tail is not None:
         on, far, far_entry, rest = tail
         h.belief.link(node, on, far, far_entry, rest)
+
+
+def _entry_taken(h: MapHypothesis, node: int, alignment: Alignment, index: int) -> bool:
+    """Whether the slot ``alignment`` enters ``node`` through is explored in ``h`` (a branch
+    the node has no slot for, :data:`NO_SLOT`, is not)."""
+    entry = alignment.entry_slot(index)
+    return entry != NO_SLOT and h.belief.is_explored(node, entry)
 
 
 def _length(t: Traversal) -> float:
