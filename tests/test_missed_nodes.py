@@ -11,10 +11,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hsslam.config import SLAMConfig
-from hsslam.pipeline import slam_for
+from hsslam.pipeline import WorldSpec, run, slam_for
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.faults import PerceptionFaults
-from hsslam.slam.stepper import straightest_way
+from hsslam.slam.stepper import straightest_way, ways_through
 from hsslam.world.analytic import plus_world
 
 from .test_robot import plus_gvg
@@ -170,3 +170,62 @@ def test_an_edge_hung_from_a_slot_does_not_end_in_that_slot():
         ("match", 1),
         ("new", 3),
     ]
+
+
+@given(
+    st.lists(st.floats(-3.14, 3.14), min_size=2, max_size=6, unique=True).map(sorted),
+    st.data(),
+    st.floats(0.0, 0.3),
+)
+def test_the_ways_through_a_node_are_the_straightest_either_way_within_the_tolerance(
+    angles, data, tol
+):
+    angles = np.array(angles)
+    way = data.draw(st.integers(0, len(angles) - 1))
+    ways = ways_through(angles, way, tol)
+    assert ways[0] == straightest_way(angles, way) and way not in ways
+    assert len(set(ways)) == len(ways)
+
+    def turn(a, b):
+        return abs((angles[b] - angles[a] - math.pi + math.pi) % (2 * math.pi) - math.pi)
+
+    for s in range(len(angles)):
+        if s == way:
+            continue
+        on = turn(way, s) <= min(turn(way, r) for r in range(len(angles)) if r != way) + tol
+        back = turn(s, way) <= min(turn(s, r) for r in range(len(angles)) if r != s) + tol
+        assert (s in ways) == (on or back)
+
+
+def test_a_t_entered_from_its_stem_goes_on_into_either_arm():
+    """A T's stem has two arms equally straight: which one an undetected drive took is
+    not known to the map (its angles are noisy), so both are ways through."""
+    tee = np.array([-math.pi, -math.pi / 2, 0.0])  # arms at -pi and 0, the stem at -pi/2
+    assert sorted(ways_through(tee, 1, 0.0)) == [0, 2]  # an exact tie
+    bent = np.array([-math.pi + 0.03, -math.pi / 2, 0.0])  # the map's noisy angles
+    assert ways_through(bent, 1, 0.0) == [2] and sorted(ways_through(bent, 1, 0.05)) == [0, 2]
+    # Along the bar: straight on, and back from the stem (which may have turned either way).
+    assert ways_through(tee, 0, 0.05) == [2, 1]
+    assert ways_through(np.array([0.3]), 0) == []
+
+
+@pytest.mark.slow
+def test_a_node_missed_on_an_edges_first_drive_and_reached_from_its_side_splits_the_edge():
+    """Varied 60-node world, u = 0.2, 5 % of the meet nodes driven through undetected,
+    told: the run that made a duplicate of every node behind such an edge (diverged at the
+    map-growth limit, its first wrong association the 23rd) maps right once an arrival
+    through an explored slot may be the far end of the long edge, and once both arms of a
+    junction entered near a stem count as ways through."""
+    config = SLAMConfig().with_overrides(association={"missed_nodes": 0.05})
+    s = run(
+        WorldSpec(size_m=1500, nodes=60, seed=1, blocks="varied"),
+        uncertainty=0.2,
+        seed=1,
+        faults=PerceptionFaults(missed_nodes=0.05),
+        config=config,
+        out=None,
+        progress=False,
+    ).summary
+    assert s["perception_faults"]["drawn"]["meet_nodes_passed"] >= 5
+    assert s["map_correct"] is True and s["success_rate"] == 1.0
+    assert (s["gvg_nodes"], s["mapped_nodes"]) == (67, 67)

@@ -154,9 +154,10 @@ class Association:
         depart_slot: int,
         odo: np.ndarray,
         cov: np.ndarray,
+        candidates: list[Candidate] | None = None,
     ) -> Decision:
         """MLDA's decision for this arrival in hypothesis ``h`` (reads ``h``, changes
-        nothing)."""
+        nothing), over ``candidates`` when given (else the open nodes, :meth:`candidates`)."""
         cfg = self.cfg
         if t.arrival is not self._arrival:
             self._arrival, self._lengths = t.arrival, {}
@@ -165,9 +166,13 @@ class Association:
         test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree, dof)
         if cfg.multi_hypothesis and cfg.new_place_prior == "edges":
             self._vacancies[id(h)] = (h, self._log_vacancy(h, test, t.arrival.degree))
-        candidates = self.candidates(h, visit.node, depart_slot)
-        if cfg.degree_errors > 0.0:
-            candidates += self._missing_branch_candidates(h, t, visit.node, candidates)
+        far_tests = cfg.far_scan_tests if cfg.new_place_test else 0
+        if candidates is not None:
+            far_tests = 0  # (the arrival's own decision teaches the look-alike rate)
+        else:
+            candidates = self.candidates(h, visit.node, depart_slot)
+            if cfg.degree_errors > 0.0:
+                candidates += self._missing_branch_candidates(h, t, visit.node, candidates)
         return mlda(
             t.arrival,
             candidates,
@@ -180,7 +185,7 @@ class Association:
             gamma_s=cfg.gamma_s,
             use_scan=cfg.scan_test,
             log_new_place=self.log_new_place(h),
-            far_scan_tests=cfg.far_scan_tests if cfg.new_place_test else 0,
+            far_scan_tests=far_tests,
             scan_cache=self._scans,
             misread=cfg.degree_errors > 0.0,
         )

@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hsslam.associate import Alignment, Decision, NodeSignature
+from hsslam.associate import Alignment, Candidate, Decision, NodeSignature
 from hsslam.associate.deterministic import misread_alignments
 from hsslam.associate.odometry import innovation_log_likelihood
 from hsslam.associate.records import NO_SLOT, wrap
@@ -490,38 +490,38 @@ class HypothesisStepper:
                 # (The edge hangs from that very slot: an edge cannot end where it starts.
                 # MLDA's candidates leave out only the departure's slot, not the hang's.)
                 continue
-            link = None
+            links: list[tuple[int, int, int, float] | None] = [None]
             if tail is not None:
                 angles = obs.edge_angles if node is None else h.signatures[node].slot_angles
-                on = straightest_way(np.asarray(angles), entry)
-                if on is None or (
-                    node is not None and (h.belief.is_explored(node, on) or node == tail[0])
-                ):
-                    continue
-                link = (on, tail[0], tail[1], max(tail[2], 0.01 * length))
-            child = h.fork()
-            if node is None:
-                self._new_node(child, m, decision, "new", hang, length, link)
-                self._note_new(child, decision, chain)
-            else:
-                arrival = Arrival(t.step, True, "match", -1, dict(decision.counts))
-                closed = self._close(
-                    child,
-                    m,
-                    (node, alignment),
-                    arrival,
-                    undo=False,
-                    hang=hang,
-                    length=length,
-                    tail=link,
-                )
-                if not closed:
-                    self.pruned["chi2"] += 1
-                    continue
-                if genus(child.belief) > 0:
-                    child.flag = "planarity"
-            child.score += i.log_likelihood
-            out.append(child)
+                links = [
+                    (on, tail[0], tail[1], max(tail[2], 0.01 * length))
+                    for on in ways_through(np.asarray(angles), entry, self.association.angle_tol)
+                    if node is None or not (h.belief.is_explored(node, on) or node == tail[0])
+                ]
+            for link in links:
+                child = h.fork()
+                if node is None:
+                    self._new_node(child, m, decision, "new", hang, length, link)
+                    self._note_new(child, decision, chain)
+                else:
+                    arrival = Arrival(t.step, True, "match", -1, dict(decision.counts))
+                    closed = self._close(
+                        child,
+                        m,
+                        (node, alignment),
+                        arrival,
+                        undo=False,
+                        hang=hang,
+                        length=length,
+                        tail=link,
+                    )
+                    if not closed:
+                        self.pruned["chi2"] += 1
+                        break  # (the same closure whichever way on)
+                    if genus(child.belief) > 0:
+                        child.flag = "planarity"
+                child.score += i.log_likelihood
+                out.append(child)
         return out
 
     def _settle(
@@ -602,6 +602,85 @@ class HypothesisStepper:
         return True
 
     def _branch(
+        self,
+        h: MapHypothesis,
+        m: _Move,
+        decision: Decision,
+    ) -> list[MapHypothesis]:
+        side = self._found_from_side(h, m) if self.config.association.missed_nodes > 0 else []
+        if side:
+            self.forks += len(side)
+        return [*self._branch_open(h, m, decision), *side]
+
+    def _found_from_side(self, h: MapHypothesis, m: _Move) -> list[MapHypothesis]:
+        """With ``association.missed_nodes``: the robot, leaving map node ``X`` through an
+        unexplored way, arrives at ``A`` through a slot of ``A`` that is explored, because an
+        earlier drive along that edge went through ``X`` undetected (``A``'s edge to ``B``
+        is ``A - X - B``). Candidates: nodes within twice the traversal's length whose
+        explored slots lead, by an edge longer than this traversal, to a third node; MLDA
+        tests them as any match (odometry, scan). Each passing one is a fork of ``h`` scored
+        as the match plus ``log(missed_nodes)``: the long edge is split at ``X``, ``A``'s slot
+        linked to this traversal and ``X``'s straightest way on (from the way it left by) to
+        ``B``'s slot, with the rest of the length.
+
+        Why. Without it a node missed on an edge's first drive and reached later from
+        another side makes a duplicate of every node the robot then drives to through that
+        edge's slots: they are no candidates (explored), so the arrival is a new place
+        (varied world, u = 0.2, ``--missed-nodes 0.05`` told: 141-205 missed matches a run)."""
+        t, visit = m.t, m.visit
+        here = visit.node
+        ways = [
+            w
+            for w in ways_through(
+                h.signatures[here].slot_angles, m.depart_slot, self.association.angle_tol
+            )
+            if h.belief.neighbour(here, w) is None
+        ]
+        if not ways:
+            return []
+        length = _length(t)
+        at = h.graph.estimate(here)
+        candidates = []
+        for node in h.belief.node_ids:
+            if node == here:
+                continue
+            slots = tuple(
+                s
+                for s, link in enumerate(h.belief.slot_links(node))
+                if link is not None and link.node not in (here, node) and link.length > length
+            )
+            pose = h.graph.estimate(node)
+            if slots and math.hypot(pose.x() - at.x(), pose.y() - at.y()) <= 2.0 * length:
+                candidates.append(Candidate(node, h.signatures[node], slots))
+        if not candidates:
+            return []
+        decision = self.association.decide(
+            h, t, visit, m.depart_slot, m.odo, m.cov, candidates=candidates
+        )
+        interpretations, _ = self.association.interpretations(h, decision, m.log_edge)
+        index = t.arrival.arrival_index
+        log_miss = math.log(self.config.association.missed_nodes)
+        out = []
+        for i in interpretations:
+            if i.node is None or i.alignment.misread:
+                continue
+            for on in ways:
+                child = h.fork()
+                edge = child.belief.unlink(i.node, i.alignment.entry_slot(index))
+                arrival = Arrival(t.step, True, "match", -1, dict(decision.counts))
+                if not self._close(child, m, (i.node, i.alignment), arrival, undo=False):
+                    self.pruned["chi2"] += 1
+                    break  # (the same closure whichever way on)
+                rest = max(edge.length - length, 0.01 * length)
+                child.belief.link(here, on, edge.node, edge.slot, rest)
+                child.strategy.reset()  # its plans ran along the edge this splits
+                if genus(child.belief) > 0:
+                    child.flag = "planarity"
+                child.score += i.log_likelihood + log_miss
+                out.append(child)
+        return out
+
+    def _branch_open(
         self,
         h: MapHypothesis,
         m: _Move,
@@ -730,6 +809,29 @@ def straightest_way(slot_angles: np.ndarray, entry: int) -> int | None:
     turn = np.abs(wrap(angles - angles[entry] - math.pi))
     turn[entry] = np.inf
     return int(np.argmin(turn))
+
+
+def ways_through(slot_angles: np.ndarray, way: int, tol: float = 0.0) -> list[int]:
+    """The slots a drive through a node undetected may have joined to ``way``: the
+    straightest ways on from ``way`` (a drive that entered through it), and every slot whose
+    straightest way on is ``way`` (a drive that left through it), where "straightest" is
+    the least turn up to ``tol`` (radians: the map's slot angles are noisy, and a stem of a
+    T has two arms about equally straight). One slot where the node is symmetric and
+    ``tol`` small; more where it is not."""
+    angles = np.asarray(slot_angles, dtype=float)
+    k = len(angles)
+    if k < 2:
+        return []
+    turn = np.abs(wrap(angles[None, :] - angles[:, None] - math.pi))  # [from, to]
+    np.fill_diagonal(turn, np.inf)
+    least = turn.min(axis=1)
+    on = [
+        s
+        for s in np.argsort(turn[way], kind="stable")
+        if s != way and turn[way, s] <= least[way] + tol
+    ]
+    back = [s for s in range(k) if s != way and turn[s, way] <= least[s] + tol]
+    return [int(s) for s in dict.fromkeys([*on, *back])]
 
 
 def _link(
