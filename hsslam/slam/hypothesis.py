@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from hsslam.associate import Decision, NodeSignature
+from hsslam.associate.records import NO_SLOT
 from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.explore import MapBelief
 from hsslam.explore.strategies import Strategy
@@ -147,6 +148,13 @@ class MapHypothesis:
             self.visit = replace(self.visit, slot_of=slots)
             if self.arrived_via is not None:
                 self.arrived_via = old_to_new[self.arrived_via]
+        # Earlier visits name the slots as they were (a slot dropped since: NO_SLOT).
+        self.visits = [
+            replace(v, slot_of=tuple(old_to_new.get(s, NO_SLOT) for s in v.slot_of))
+            if v.node == node
+            else v
+            for v in self.visits
+        ]
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:
         """Record an arrival and put the robot at ``visit``."""

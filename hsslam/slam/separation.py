@@ -24,6 +24,7 @@ of 10 maps right, as the runner-up alone, other seeds, and some 15 % more drivin
 
 from __future__ import annotations
 
+from hsslam.associate.records import NO_SLOT
 from hsslam.slam.hypothesis import MapHypothesis
 
 
@@ -37,6 +38,8 @@ def disagreements(a: MapHypothesis, b: MapHypothesis) -> list[tuple[int, int]]:
             continue
         seen.add(va.node)
         for sa, sb in zip(va.slot_of, vb.slot_of, strict=True):
+            if NO_SLOT in (sa, sb):  # (a branch dropped since that visit)
+                continue
             if a.belief.is_explored(va.node, sa) != b.belief.is_explored(vb.node, sb):
                 out.append((va.node, sa))
     return out
