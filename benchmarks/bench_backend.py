@@ -10,7 +10,9 @@ script times, side by side in the same run:
   (subsampled to at most ``MAX_BATCH_RUNS`` evenly spaced closures, see the output);
 * joint-marginal queries of (current node, random earlier node), the data-association
   pattern: ``PoseGraph.joint_marginal`` (iSAM2 Bayes tree) against building
-  ``gtsam.Marginals`` per query (capped at ``MAX_MARGINALS_RUNS`` queries).
+  ``gtsam.Marginals`` per query (capped at ``MAX_MARGINALS_RUNS`` queries);
+* the joint marginals of ``N_PAIRS`` pairs at once (the exclusion's coincidence terms):
+  ``PoseGraph.pair_marginals`` (one query) against ``joint_marginal`` per pair.
 
 Then a check on a public graph shipped with the gtsam wheel (W10000, Olson's 10000-pose
 Manhattan-world graph in TORO format): converted to g2o, loaded with
@@ -37,6 +39,8 @@ MIN_LOOP = 10  # no closure to one of the last MIN_LOOP poses: that is odometry,
 MAX_BATCH_RUNS = 25
 N_QUERIES = 200
 MAX_MARGINALS_RUNS = 10
+N_PAIRS = 16  # close pairs charged per exclusion update, about (the 60-node world: 16)
+N_PAIR_ROUNDS = 30
 ODO_COV = np.diag([0.01**2, 0.01**2, np.deg2rad(0.5) ** 2])
 PRIOR_COV = np.eye(3) * 1e-6
 
@@ -147,6 +151,27 @@ def _queries(g: PoseGraph, rng: np.random.Generator) -> tuple[list[float], list[
     return isam_t, batch_t, worst
 
 
+def _pair_queries(g: PoseGraph, rng: np.random.Generator) -> tuple[list[float], list[float], float]:
+    """The exclusion's pattern (``novelty.coincidence_terms``): the joint marginals of
+    ``N_PAIRS`` pairs of nodes at once, ``joint_marginal`` per pair against one
+    ``pair_marginals`` query; fresh pairs each round (the pair cache never hits)."""
+    last = g.nodes()[-1]
+    per_pair, batched = [], []
+    worst = 0.0
+    for _ in range(N_PAIR_ROUNDS):
+        ids = rng.choice(last + 1, size=2 * N_PAIRS, replace=False)
+        pairs = [(int(a), int(b)) for a, b in zip(ids[::2], ids[1::2], strict=True)]
+        t0 = time.perf_counter()
+        one = {p: g.joint_marginal(*p) for p in pairs}
+        per_pair.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        many = g.pair_marginals(pairs)
+        batched.append(time.perf_counter() - t0)
+        for p in pairs:
+            worst = max(worst, float(np.max(np.abs(many[p] - one[p])) / np.max(np.abs(one[p]))))
+    return per_pair, batched, worst
+
+
 def _bench_sizes() -> None:
     print(f"grid random walk, seed {SEED}, closure probability {CLOSURE_PROB}")
     print("times in ms: median / p95 / max\n")
@@ -160,12 +185,15 @@ def _bench_sizes() -> None:
         g, node_t, closure_t, total = _run_isam2(start, steps)
         batch_t, n_timed, _, batch_err = _run_batch(start, steps)
         isam_q, batch_q, worst = _queries(g, rng)
+        pair_q, many_q, pair_worst = _pair_queries(g, rng)
         rows = [
             ("iSAM2 add_node (new pose + odometry)", node_t),
             ("iSAM2 add_between (loop closure)", closure_t),
             (f"batch LM after a closure ({n_timed} of {n_closures} timed)", batch_t),
             (f"joint_marginal iSAM2 ({N_QUERIES} queries)", isam_q),
             (f"gtsam.Marginals per query ({len(batch_q)} queries)", batch_q),
+            (f"{N_PAIRS} pairs: joint_marginal each", pair_q),
+            (f"{N_PAIRS} pairs: one pair_marginals query", many_q),
         ]
         for what, samples in rows:
             print(f"{n:>6} {n_closures:>8} {what:<44} {_stats(samples)}")
@@ -176,7 +204,8 @@ def _bench_sizes() -> None:
         )
         print(
             f"{'':>6} {'':>8} final error iSAM2 {g.error():.4g}, batch {batch_err:.4g}; "
-            f"joint marginal max rel. diff vs Marginals {worst:.2e}"
+            f"joint marginal max rel. diff vs Marginals {worst:.2e}; pair_marginals vs "
+            f"joint_marginal {pair_worst:.2e}"
         )
     print(
         "\nnote: iSAM2 runs with its default lazy relinearisation (threshold 0.1, skip 10), so its"
