@@ -44,3 +44,22 @@ def two_piece_grid():
     free[40:46, 120:190] = True
     free[40:80, 152:158] = True
     return OccupancyGrid.from_free_mask(free, 0.5)
+
+
+def told_fault_run(association: dict, seed: int = 0, **faults) -> dict:
+    """``summary.json`` of a run on the 60-node varied world at u = 0.2 (``seed`` for the
+    world and the run) with the perception ``faults`` drawn and the SLAM configured by
+    ``association`` (what it is told of them)."""
+    from hsslam.config import SLAMConfig
+    from hsslam.pipeline import WorldSpec, run
+    from hsslam.robot.faults import PerceptionFaults
+
+    return run(
+        WorldSpec(size_m=1500, nodes=60, seed=seed, blocks="varied"),
+        uncertainty=0.2,
+        seed=seed,
+        faults=PerceptionFaults(**faults),
+        config=SLAMConfig().with_overrides(association=association),
+        out=None,
+        progress=False,
+    ).summary

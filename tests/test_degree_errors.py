@@ -13,12 +13,11 @@ from hypothesis import strategies as st
 
 from hsslam.associate.deterministic import deterministic_alignments, misread_alignments
 from hsslam.associate.records import NO_SLOT, Alignment, NodeSignature, wrap
-from hsslam.config import SLAMConfig
 from hsslam.errors import ExploreError
 from hsslam.explore import MapBelief
-from hsslam.pipeline import WorldSpec, run
-from hsslam.robot.faults import PerceptionFaults
 from hsslam.robot.records import Observation, Scan
+
+from .helpers import told_fault_run
 
 SCAN = Scan(np.ones(8), -math.pi, 2 * math.pi / 8, 10.0)
 TOL = 0.05
@@ -129,17 +128,8 @@ def test_alignment_misread_counts_both_kinds():
     assert Alignment(0.0, (0, 2), 0.0, unseen=(1,)).misread == 1
 
 
-def _run(told: bool, blocks: str = "varied"):
-    config = SLAMConfig().with_overrides(association={"degree_errors": 0.02} if told else {})
-    return run(
-        WorldSpec(size_m=1500, nodes=60, seed=0, blocks=blocks),
-        uncertainty=0.2,
-        seed=0,
-        faults=PerceptionFaults(degree_errors=0.02),
-        config=config,
-        out=None,
-        progress=False,
-    ).summary
+def _run(told: bool) -> dict:
+    return told_fault_run({"degree_errors": 0.02} if told else {}, degree_errors=0.02)
 
 
 @pytest.mark.slow

@@ -11,12 +11,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hsslam.config import SLAMConfig
-from hsslam.pipeline import WorldSpec, run, slam_for
+from hsslam.pipeline import slam_for
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.faults import PerceptionFaults
 from hsslam.slam.stepper import straightest_way, ways_through
 from hsslam.world.analytic import plus_world
 
+from .helpers import told_fault_run
 from .test_robot import plus_gvg
 
 
@@ -216,16 +217,7 @@ def test_a_node_missed_on_an_edges_first_drive_and_reached_from_its_side_splits_
     map-growth limit, its first wrong association the 23rd) maps right once an arrival
     through an explored slot may be the far end of the long edge, and once both arms of a
     junction entered near a stem count as ways through."""
-    config = SLAMConfig().with_overrides(association={"missed_nodes": 0.05})
-    s = run(
-        WorldSpec(size_m=1500, nodes=60, seed=1, blocks="varied"),
-        uncertainty=0.2,
-        seed=1,
-        faults=PerceptionFaults(missed_nodes=0.05),
-        config=config,
-        out=None,
-        progress=False,
-    ).summary
+    s = told_fault_run({"missed_nodes": 0.05}, seed=1, missed_nodes=0.05)
     assert s["perception_faults"]["drawn"]["meet_nodes_passed"] >= 5
     assert s["map_correct"] is True and s["success_rate"] == 1.0
     assert (s["gvg_nodes"], s["mapped_nodes"]) == (67, 67)
