@@ -134,17 +134,17 @@ def _run(told: bool) -> dict:
 
 @pytest.mark.slow
 def test_told_of_degree_errors_the_slam_maps_what_the_untold_one_cannot():
-    """A 60-node varied world at u = 0.2 with 2 % of the arrivals misreading a branch (five
-    false branches seen, one of them driven to a dead end, two branches not seen): told,
-    every association is right and the map is (the dead end mapped as a place of its own);
+    """A 60-node varied world at u = 0.2 with 2 % of the arrivals misreading a branch (six
+    false branches seen, three of them driven to a dead end, one branch not seen): told, every
+    association is right and the map is (three dead ends mapped as places of their own);
     untold, the first misread known move contradicts every hypothesis."""
     told = _run(True)
     drawn = told["perception_faults"]["drawn"]
-    assert (drawn["false_branches"], drawn["false_branch_dead_ends"]) == (5, 1)
-    assert drawn["branches_missed"] == 2
+    assert (drawn["false_branches"], drawn["false_branch_dead_ends"]) == (6, 3)
+    assert drawn["branches_missed"] == 1
     assert told["map_correct"] is True and told["success_rate"] == 1.0
-    assert (told["gvg_nodes"], told["mapped_nodes"]) == (67, 68)
-    assert told["associations"]["correct"] == 109
+    assert (told["gvg_nodes"], told["mapped_nodes"]) == (67, 70)
+    assert told["associations"]["correct"] == 111
     untold = _run(False)
     assert untold["status"].startswith("diverged: traversal 119: every map hypothesis")
     assert untold["map_correct"] is False

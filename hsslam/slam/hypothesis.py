@@ -92,9 +92,6 @@ class MapHypothesis:
     #: (node, slot) -> visits in a row (:meth:`~hsslam.slam.stepper.HypothesisStepper.
     #: _settle_branches` drops a slot at two).
     unseen: dict[tuple[int, int], int] = field(default_factory=dict)
-    #: Slots added after their node was made, from one sighting, not seen or driven since
-    #: (``association.degree_errors``): dropped at the first visit that does not see them.
-    tentative: set[tuple[int, int]] = field(default_factory=set)
 
     @classmethod
     def empty(cls, graph_config: PoseGraphConfig, strategy: Strategy) -> MapHypothesis:
@@ -125,15 +122,14 @@ class MapHypothesis:
             exclusion=dict(self.exclusion),
             edge_shapes=dict(self.edge_shapes),
             unseen=dict(self.unseen),
-            tentative=set(self.tentative),
         )
 
     def reslot(self, node: int, slot_angles: np.ndarray, old_to_new: dict[int, int]) -> None:
         """Give map node ``node`` new slots (``slot_angles``, counter-clockwise, node frame),
         each old slot kept going to ``old_to_new[slot]`` (see
         :meth:`~hsslam.explore.MapBelief.reslot`); everything that names its slots follows:
-        the signature, the robot's visit when it is there (and its earlier visits), the edge
-        shapes, the unseen counts and the tentative slots. A look-alike note (:attr:`alias`) naming the node is dropped."""
+        the signature, the robot's visit when it is there, the edge shapes and the unseen
+        counts. A look-alike note (:attr:`alias`) naming the node is dropped."""
         self.belief.reslot(node, slot_angles, old_to_new)
         sig = self.signatures[node]
         self.signatures[node] = NodeSignature(np.asarray(slot_angles), sig.node_type, sig.scan)
@@ -147,7 +143,6 @@ class MapHypothesis:
 
         self.edge_shapes = {k2: v for k, v in self.edge_shapes.items() if (k2 := moved(k))}
         self.unseen = {k2: v for k, v in self.unseen.items() if (k2 := moved(k))}
-        self.tentative = {k2 for k in self.tentative if (k2 := moved(k))}
         if self.visit is not None and self.visit.node == node:
             slots = tuple(old_to_new[s] for s in self.visit.slot_of)
             self.visit = replace(self.visit, slot_of=slots)

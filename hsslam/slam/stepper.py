@@ -331,10 +331,7 @@ class HypothesisStepper:
         - An unexplored slot not seen at :data:`UNSEEN_DROP` visits in a row is dropped (a
           false branch seen when the node was made); a real branch hidden twice in a row, at
           ``(P / 2 / (deg - 1))^2`` a visit, comes back as a slot when it is seen again or
-          driven into from its other end. A slot added by one later sighting is tentative
-          until it is seen again or driven, and dropped at the first visit that does not see
-          it (a real branch is seen at ``1 - P`` of the visits, a false one at about
-          ``P / 2`` of them). Explored slots are never dropped.
+          driven into from its other end. Explored slots are never dropped.
 
         Why. Without it the first misread ends the run (varied world, u = 0.2,
         ``--degree-errors 0.02``: 10 of 10 runs contradicted within 6-142 traversals), or a
@@ -343,14 +340,12 @@ class HypothesisStepper:
         seen = {s for s in alignment.slot_of if s != NO_SLOT}
         for s in seen:
             h.unseen.pop((node, s), None)
-            h.tentative.discard((node, s))
         drop = []
         for s in range(len(slots)):
             if s in seen or h.belief.neighbour(node, s) is not None:
-                h.tentative.discard((node, s))
                 continue
             count = h.unseen.get((node, s), 0) + 1
-            if count >= UNSEEN_DROP or (node, s) in h.tentative:
+            if count >= UNSEEN_DROP:
                 drop.append(s)
             else:
                 h.unseen[(node, s)] = count
@@ -370,9 +365,6 @@ class HypothesisStepper:
             for m, s in enumerate(alignment.slot_of)
         )
         unseen = tuple(old_to_new[s] for s in alignment.unseen if s in old_to_new)
-        for m in added:
-            if m != obs.arrival_index:  # (the edge driven in is a branch for certain)
-                h.tentative.add((node, new_of_edge[m]))
         return Alignment(alignment.heading, slot_of, alignment.residual, unseen)
 
     def _known_gate(
