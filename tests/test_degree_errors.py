@@ -148,3 +148,23 @@ def test_told_of_degree_errors_the_slam_maps_what_the_untold_one_cannot():
     untold = _run(False)
     assert untold["status"].startswith("diverged: traversal 119: every map hypothesis")
     assert untold["map_correct"] is False
+
+
+@settings(max_examples=100, deadline=None)
+@given(nodes(), st.data())
+def test_two_hidden_branches_align_with_both_slots_unseen_only_when_asked(node, data):
+    """A node that holds two false slots (added at two visits) and is seen right: two slots
+    without an edge, offered with ``both`` (two misreads, scored twice)."""
+    slots, heading, entry = node
+    if len(slots) < 4:
+        return
+    others = [s for s in range(len(slots)) if s != entry]
+    hidden = tuple(
+        sorted(data.draw(st.lists(st.sampled_from(others), min_size=2, max_size=2, unique=True)))
+    )
+    obs = _observe(np.delete(slots, list(hidden)), heading, slots[entry])
+    sig = NodeSignature(slots, "meet", SCAN)
+    assert misread_alignments(obs, sig, TOL, entry_slots=(entry,)) == []
+    found = misread_alignments(obs, sig, TOL, entry_slots=(entry,), both=True)
+    assert found and all(a.misread == 2 for a in found)
+    assert any(a.unseen == hidden and abs(wrap(a.heading - heading)) < 1e-9 for a in found)

@@ -191,7 +191,8 @@ def misread_alignments(
     """Alignments of an observation that misread one branch: one edge more than ``sig`` has
     slots (a branch seen where the node has none: a false one now, or a real one the node
     was made without), or one fewer (a branch not seen now); with ``both``, of the same
-    degree, one edge without a slot and one slot without an edge (two misreads). With
+    degree, one edge without a slot and one slot without an edge, or two slots more than
+    edges (two misreads). With
     ``new_entry`` the arrival edge may be the one without a slot (an exploring arrival
     through a branch the node was made without: it enters through a new slot, whatever
     ``entry_slots`` say).
@@ -218,6 +219,19 @@ def misread_alignments(
             Alignment(a.heading, tuple(keep[j] for j in a.slot_of), a.residual, unseen=(s,))
             for s, keep, sub, sub_entries in _without_each_slot(sig, entries)
             for a in deterministic_alignments(obs, sub, angle_tol, sub_entries)
+        ]
+    elif d == k - 2 and both and d >= 1:
+        # Two slots not seen: each pair left out (two misreads at one node).
+        out = [
+            Alignment(
+                a.heading,
+                tuple(keep[j] for j in a.slot_of),
+                a.residual,
+                unseen=tuple(sorted((s, *(keep[j] for j in a.unseen)))),
+            )
+            for s, keep, sub, sub_entries in _without_each_slot(sig, entries)
+            for a in misread_alignments(obs, sub, angle_tol, sub_entries)
+            if a.unseen and s < keep[a.unseen[0]]
         ]
     elif d == k and both and k >= 2:
         out = [

@@ -72,9 +72,10 @@ def _deterministic_layer(
         out += [
             Hypothesis(cand.node, alignment, math.nan, math.nan)
             for cand in cands
-            if abs(cand.signature.degree - obs.degree) == 1
+            if 1 <= cand.signature.degree - obs.degree <= 2
+            or obs.degree - cand.signature.degree == 1
             for alignment in misread_alignments(
-                obs, cand.signature, angle_tol, cand.entry_slots, new_entry=True
+                obs, cand.signature, angle_tol, cand.entry_slots, both=True, new_entry=True
             )
         ]
     return out
