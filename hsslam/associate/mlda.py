@@ -72,8 +72,7 @@ def _deterministic_layer(
         out += [
             Hypothesis(cand.node, alignment, math.nan, math.nan)
             for cand in cands
-            if 1 <= cand.signature.degree - obs.degree <= 2
-            or obs.degree - cand.signature.degree == 1
+            if cand.signature.degree != obs.degree  # (the same degree: the exact test's)
             for alignment in misread_alignments(
                 obs, cand.signature, angle_tol, cand.entry_slots, both=True, new_entry=True
             )

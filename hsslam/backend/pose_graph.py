@@ -38,6 +38,9 @@ _INDETERMINATE = re.compile(r"Indetermina\w+ linear system.*?near variable\s+(\d
 #: Most keys in one joint-marginal query of :meth:`PoseGraph.joint_marginals`.
 MAX_JOINT_KEYS = 128
 
+#: Gauge prior used by :meth:`PoseGraph.from_g2o` (g2o files carry none): 1 mm, 1 mrad.
+DEFAULT_GAUGE_COV = np.diag([1e-6, 1e-6, 1e-6])
+
 
 def _pair_block(joint, i: int, j: int) -> np.ndarray:
     """The 6x6 joint covariance of ``(x_i, x_j)`` (blocks ordered ``i`` then ``j``) from a
@@ -48,10 +51,6 @@ def _pair_block(joint, i: int, j: int) -> np.ndarray:
     out[3:, :3] = joint.at(j, i)
     out[3:, 3:] = joint.at(j, j)
     return out
-
-
-#: Gauge prior used by :meth:`PoseGraph.from_g2o` (g2o files carry none): 1 mm, 1 mrad.
-DEFAULT_GAUGE_COV = np.diag([1e-6, 1e-6, 1e-6])
 
 
 @dataclass(frozen=True)
@@ -473,22 +472,21 @@ class PoseGraph:
                     f"pairs: a joint marginal needs two distinct nodes, got {i} twice"
                 )
             todo.append((i, j))
+        # Consecutive pairs share a query while their keys number at most MAX_JOINT_KEYS.
+        groups: list[tuple[set[int], list[tuple[int, int]]]] = []
+        for pair in todo:
+            if not groups or len(groups[-1][0] | set(pair)) > MAX_JOINT_KEYS:
+                groups.append((set(), []))
+            groups[-1][0].update(pair)
+            groups[-1][1].append(pair)
         out: dict[tuple[int, int], np.ndarray] = {}
-        group: list[tuple[int, int]] = []
-        keys: set[int] = set()
-        for pair in [*todo, None]:
-            if pair is not None and len(keys | set(pair)) <= MAX_JOINT_KEYS:
-                group.append(pair)
-                keys.update(pair)
-                continue
-            if group:
-                try:
-                    joint = self._isam.jointMarginalCovariance(sorted(keys))
-                except RuntimeError as exc:
-                    raise self._as_backend_error(exc, "joint marginal") from None
-                for i, j in group:
-                    out[(i, j)] = _pair_block(joint, i, j)
-            group, keys = ([pair], set(pair)) if pair is not None else ([], set())
+        for keys, group in groups:
+            try:
+                joint = self._isam.jointMarginalCovariance(sorted(keys))
+            except RuntimeError as exc:
+                raise self._as_backend_error(exc, "joint marginal") from None
+            for i, j in group:
+                out[(i, j)] = _pair_block(joint, i, j)
         return out
 
     def mahalanobis_gate(self, i: int, j: int, delta: PoseLike, cov: np.ndarray) -> GateResult:

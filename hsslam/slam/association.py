@@ -67,7 +67,7 @@ from hsslam.config import SLAMConfig
 from hsslam.robot.records import Observation, Scan, Traversal
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.hypothesis import MapHypothesis
-from hsslam.slam.records import Visit
+from hsslam.slam.records import Visit, traversal_length
 
 #: Mapped nodes scan-tested by :meth:`Association.recognized`, the nearest by descriptor: the
 #: descriptor only ranks (the same place is the nearest by far where scans are unique), and
@@ -164,12 +164,14 @@ class Association:
             self._densities, self._vacancies = {}, {}
         dof = cfg.innovation_dof if cfg.multi_hypothesis and cfg.innovation_dof else math.inf
         test = self.frontend.odometry_test(h.graph, visit, odo, cov, t.arrival.degree, dof)
-        if cfg.multi_hypothesis and cfg.new_place_prior == "edges":
-            self._vacancies[id(h)] = (h, self._log_vacancy(h, test, t.arrival.degree))
         far_tests = cfg.far_scan_tests if cfg.new_place_test else 0
         if candidates is not None:
-            far_tests = 0  # (the arrival's own decision teaches the look-alike rate)
+            # A second decision of this arrival in h (over other nodes): its own decision
+            # has set the vacancy and teaches the look-alike rate.
+            far_tests = 0
         else:
+            if cfg.multi_hypothesis and cfg.new_place_prior == "edges":
+                self._vacancies[id(h)] = (h, self._log_vacancy(h, test, t.arrival.degree))
             candidates = self.candidates(h, visit.node, depart_slot)
             if cfg.degree_errors > 0.0:
                 candidates += self._missing_branch_candidates(h, t, visit.node, candidates)
@@ -200,17 +202,13 @@ class Association:
         (:func:`~hsslam.associate.deterministic.misread_alignments`' ``new_entry``)."""
         obs = t.arrival
         taken = {c.node for c in offered}
-        reach = 2.0 * float(np.abs(t.encoders.sum(axis=1)).sum() / 2.0)
-        at = h.graph.estimate(here)
-        out = []
-        for node in h.belief.node_ids:
-            sig = h.signatures[node]
-            if node in taken or sig.degree != obs.degree - 1 or sig.node_type != obs.node_type:
-                continue
-            pose = h.graph.estimate(node)
-            if math.hypot(pose.x() - at.x(), pose.y() - at.y()) <= reach:
-                out.append(Candidate(node, sig, ()))
-        return out
+        return [
+            Candidate(node, sig, ())
+            for node in nodes_within(h, here, 2.0 * traversal_length(t))
+            if node not in taken
+            and (sig := h.signatures[node]).degree == obs.degree - 1
+            and sig.node_type == obs.node_type
+        ]
 
     def misread_penalty(self, alignment: Alignment) -> float:
         """``log(degree_errors / 2)`` for each branch ``alignment`` takes as misread (one
@@ -650,6 +648,19 @@ def _clear_failure(gamma_s: float, f: float) -> float:
     place (probability ``gamma_s``) than for another (``1 - f``); ``-inf`` at ``gamma_s`` 0
     (no scan fails then)."""
     return math.log(gamma_s) - math.log1p(-f) if gamma_s > 0.0 else -math.inf
+
+
+def nodes_within(h: MapHypothesis, here: int, reach: float) -> list[int]:
+    """``h``'s map nodes (``here`` among them) whose position estimates are within ``reach``
+    metres of ``here``'s, in id order: where a traversal of about ``reach / 2`` from ``here``
+    can end."""
+    at = h.graph.estimate(here)
+    out = []
+    for node in h.belief.node_ids:
+        pose = h.graph.estimate(node)
+        if math.hypot(pose.x() - at.x(), pose.y() - at.y()) <= reach:
+            out.append(node)
+    return out
 
 
 def _finite(value: float) -> float:

@@ -143,18 +143,18 @@ class MapHypothesis:
 
         self.edge_shapes = {k2: v for k, v in self.edge_shapes.items() if (k2 := moved(k))}
         self.unseen = {k2: v for k, v in self.unseen.items() if (k2 := moved(k))}
+
+        def renumbered(v: Visit) -> Visit:
+            # (A slot dropped since that visit: NO_SLOT there.)
+            if v.node != node:
+                return v
+            return replace(v, slot_of=tuple(old_to_new.get(s, NO_SLOT) for s in v.slot_of))
+
+        self.visits = [renumbered(v) for v in self.visits]
         if self.visit is not None and self.visit.node == node:
-            slots = tuple(old_to_new[s] for s in self.visit.slot_of)
-            self.visit = replace(self.visit, slot_of=slots)
+            self.visit = renumbered(self.visit)
             if self.arrived_via is not None:
                 self.arrived_via = old_to_new[self.arrived_via]
-        # Earlier visits name the slots as they were (a slot dropped since: NO_SLOT).
-        self.visits = [
-            replace(v, slot_of=tuple(old_to_new.get(s, NO_SLOT) for s in v.slot_of))
-            if v.node == node
-            else v
-            for v in self.visits
-        ]
 
     def arrive(self, arrival: Arrival, visit: Visit, arrival_index: int) -> None:
         """Record an arrival and put the robot at ``visit``."""

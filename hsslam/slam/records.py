@@ -70,4 +70,16 @@ class CalibrationDrop:
         return self.reason in self.ROUND_TRIP_REASONS
 
 
-__all__ = ["Calibration", "CalibrationDrop", "FactorEntry", "SLAMError", "Visit"]
+def traversal_length(t) -> float:
+    """A traversal's odometric length (metres), from its encoder increments."""
+    return float(np.abs(t.encoders.sum(axis=1)).sum() / 2.0)
+
+
+__all__ = [
+    "Calibration",
+    "CalibrationDrop",
+    "FactorEntry",
+    "SLAMError",
+    "Visit",
+    "traversal_length",
+]

@@ -45,13 +45,13 @@ from hsslam.backend import GateResult
 from hsslam.config import SLAMConfig
 from hsslam.records import Arrival
 from hsslam.robot.records import Observation, Traversal
-from hsslam.slam.association import Association, Continuation, Interpretation
+from hsslam.slam.association import Association, Continuation, Interpretation, nodes_within
 from hsslam.slam.frontend import ArrivalFrontend
 from hsslam.slam.hypothesis import MapHypothesis
 from hsslam.slam.injection import FalseClosureInjector
 from hsslam.slam.mapping import MapBackEnd
 from hsslam.slam.planarity import genus
-from hsslam.slam.records import SLAMError, Visit
+from hsslam.slam.records import SLAMError, Visit, traversal_length
 from hsslam.slam.robust import RobustAssociator
 
 #: An unexplored slot not seen at this many visits in a row is dropped
@@ -431,8 +431,8 @@ class HypothesisStepper:
         beyond = h.belief.neighbour(node, way)
         if beyond is None:  # on into an unexplored way: associate the arrival from there
             edge = h.belief.neighbour_link(visit.node, m.depart_slot)
-            rest = _length(t) - (edge.length if edge is not None else 0.0)
-            return self._explore_from(h, m, (node, way), max(rest, 0.01 * _length(t)))
+            rest = traversal_length(t) - (edge.length if edge is not None else 0.0)
+            return self._explore_from(h, m, (node, way), max(rest, 0.01 * traversal_length(t)))
         far, far_entry = beyond
         alignment = self.frontend.known_alignment(t.arrival, h.signatures[far], far_entry)
         if alignment is None or far == visit.node:
@@ -454,7 +454,7 @@ class HypothesisStepper:
         split = h.fork()
         edge = split.belief.unlink(visit.node, m.depart_slot)
         split.strategy.reset()  # its plans ran along the edge this splits
-        here = min(_length(m.t), 0.99 * edge.length)
+        here = min(traversal_length(m.t), 0.99 * edge.length)
         return self._explore_from(
             split, m, (visit.node, m.depart_slot), here, tail=(node, entry, edge.length - here)
         )
@@ -638,19 +638,15 @@ class HypothesisStepper:
         ]
         if not ways:
             return []
-        length = _length(t)
-        at = h.graph.estimate(here)
+        length = traversal_length(t)
         candidates = []
-        for node in h.belief.node_ids:
-            if node == here:
-                continue
+        for node in nodes_within(h, here, 2.0 * length):
             slots = tuple(
                 s
                 for s, link in enumerate(h.belief.slot_links(node))
                 if link is not None and link.node not in (here, node) and link.length > length
             )
-            pose = h.graph.estimate(node)
-            if slots and math.hypot(pose.x() - at.x(), pose.y() - at.y()) <= 2.0 * length:
+            if node != here and slots:
                 candidates.append(Candidate(node, h.signatures[node], slots))
         if not candidates:
             return []
@@ -847,7 +843,7 @@ def _link(
     departure slot; ``length`` default the traversal's), and the ``tail`` link ``(slot of
     node, far node, its slot, length)``, if any."""
     a, slot = hang if hang is not None else (m.visit.node, m.depart_slot)
-    h.belief.link(a, slot, node, entry, _length(m.t) if length is None else length)
+    h.belief.link(a, slot, node, entry, traversal_length(m.t) if length is None else length)
     if tail is not None:
         on, far, far_entry, rest = tail
         h.belief.link(node, on, far, far_entry, rest)
@@ -858,11 +854,6 @@ def _entry_taken(h: MapHypothesis, node: int, alignment: Alignment, index: int) 
     the node has no slot for, :data:`NO_SLOT`, is not)."""
     entry = alignment.entry_slot(index)
     return entry != NO_SLOT and h.belief.is_explored(node, entry)
-
-
-def _length(t: Traversal) -> float:
-    """The traversal's odometric length (metres)."""
-    return float(np.abs(t.encoders.sum(axis=1)).sum() / 2.0)
 
 
 __all__ = ["HypothesisStepper", "straightest_way"]
