@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import networkx as nx
 import numpy as np
 import pytest
@@ -12,9 +14,11 @@ from hsslam.eval.metrics import (
     Arrival,
     PlaceTruth,
     classify_associations,
+    driven_edges,
     evaluate_run,
     first_error,
     map_equals_gvg,
+    map_equals_observed,
     map_node_ate,
     node_ate,
     place_xy,
@@ -235,6 +239,66 @@ def test_evaluate_run_finds_each_edges_path_from_the_arrivals():
     assert m.outcomes == ["correct", "known", "correct"]
     assert m.known_wrong == 1  # the known move ended at 1, not at map node 0's place 0
     assert not m.map_correct  # node 1 is not mapped; map edge (0, 2) claims 0-3
+
+
+def test_a_node_never_stopped_at_makes_the_map_wrong_but_right_where_observed():
+    """The robot left west end 0 through meet node 1 undetected to east end 2, and back the
+    same way: node 1 (and the north dead end 3 behind it) it never saw. No SLAM can map them,
+    so the strict rule says wrong; where observed (stops 0 and 2, edges 0-1 and 1-2 driven)
+    the one map edge standing for 0-1-2 is right."""
+    gvg = t_gvg()
+    arrivals = [A(0, True, "new", 1), A(1, False, "known", 0)]
+    places = PlaceTruth(passed=((1,), (1,)))
+    est = {m: np.zeros(3) for m in range(2)}
+    m = evaluate_run(arrivals, [2, 0], 0, [(0, 1)], True, est, gvg, places)
+    assert m.outcomes == ["correct", "known"]
+    assert not m.map_correct and m.map_correct_observed and m.unobserved_nodes == 2
+    paths = [(0, 1, 2), (2, 1, 0)]
+    assert driven_edges(paths) == {(0, 1), (1, 2)}
+    # A second map node for place 2, or a map that is not closed: wrong here too.
+    assert not map_equals_observed([(0, 1), (1, 2)], {0: 0, 1: 2, 2: 2}, gvg, True, paths)
+    assert not map_equals_observed([(0, 1)], {0: 0, 1: 2}, gvg, False, paths)
+    # Had the robot stopped at 1 once, 1 must be mapped.
+    stopped = [(0, 1, 2), (2, 1)]
+    assert not map_equals_observed([(0, 1)], {0: 0, 1: 2}, gvg, True, stopped)
+    # Without the path through 1, map edge 0-2 is no GVG edge.
+    assert not map_equals_observed([(0, 1)], {0: 0, 1: 2}, gvg, True, paths, edge_passed=[()])
+
+
+def _perfect_map(walk: list[int], gvg: GVG) -> tuple[dict[int, int], list, bool]:
+    """The map a SLAM that never errs makes of a true walk without faults: a map node per
+    place at its first visit, a map edge per GVG edge at its first drive, closed when every
+    edge of every mapped place was driven."""
+    corr, ids, edges, seen = {}, {}, [], set()
+    for p in walk:
+        if p not in ids:
+            ids[p] = len(ids)
+            corr[ids[p]] = p
+    for p, q in itertools.pairwise(walk):
+        pair = (min(p, q), max(p, q))
+        if pair not in seen:
+            seen.add(pair)
+            edges.append((ids[p], ids[q]))
+    incident = {(min(e.u, e.v), max(e.u, e.v)) for e in gvg.edges if e.u in ids or e.v in ids}
+    return corr, edges, incident <= seen
+
+
+@given(st.integers(0, 3), st.lists(st.integers(0, 2), max_size=12))
+def test_without_missed_nodes_the_strict_and_the_observed_rule_agree(start, turns):
+    """On true walks of the T (each step to one of the current place's neighbours), the map a
+    faultless SLAM makes is right by the strict rule exactly when it is right where
+    observed: a closed map has driven every edge of its places, so it reached them all."""
+    gvg = t_gvg()
+    neighbours = {0: [1], 2: [1], 3: [1], 1: [0, 2, 3]}
+    walk = [start]
+    for k in turns:
+        options = neighbours[walk[-1]]
+        walk.append(options[k % len(options)])
+    corr, edges, closed = _perfect_map(walk, gvg)
+    paths = [tuple(walk[i : i + 2]) for i in range(len(walk) - 1)] or [(start,)]
+    strict = map_equals_gvg(edges, corr, gvg, closed)
+    assert strict == map_equals_observed(edges, corr, gvg, closed, paths)
+    assert strict == (len(set(walk)) == 4 and closed)
 
 
 def test_a_spurious_node_is_right_as_a_node_of_its_own():

@@ -44,7 +44,9 @@ NESTED_KEYS = {
     "hypotheses": ["max_alive", "forks", "commits", "pruned", "revivals", "reserved", "restored"],
     "calibration": ["dropped_round_trips", "failed_calibrations", "reasons", "drops"],
     "odometry_model": ["E_d", "E_b", "k_r", "k_l"],
-    "perception_faults": ["rates", "drawn", "known_moves_wrong"],
+    "perception_faults": ["rates", "drawn", "known_moves_wrong", "unobserved_nodes",
+        "map_correct_observed",
+    ],
     "injected_false_closures": [
         "injected", "detected", "undone", "arrivals_to_detect", "detected_by", "steps",
         "map_nodes", "wrong_by_truth",

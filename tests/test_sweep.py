@@ -652,13 +652,18 @@ _HYPOTHESES = ("hypotheses_max_alive", "hypotheses_forks", "hypotheses_commits",
                "hypotheses_bound", "hypotheses_revivals")  # fmt: skip
 
 
-_INJECTED = ("injected", "injected_detected", "injected_undone")
+_INJECTED = ("injected", "injected_detected", "injected_undone", "map_correct_observed")
 
 
 @pytest.mark.parametrize(
     "missing",
-    [("associator", *_HYPOTHESES, *_INJECTED), (*_HYPOTHESES, *_INJECTED), _INJECTED],
-    ids=["no-associator", "no-hypotheses", "no-injected"],
+    [
+        ("associator", *_HYPOTHESES, *_INJECTED),
+        (*_HYPOTHESES, *_INJECTED),
+        _INJECTED,
+        ("map_correct_observed",),
+    ],
+    ids=["no-associator", "no-hypotheses", "no-injected", "no-observed"],
 )
 def test_a_table_written_before_added_columns_still_reads(tmp_path, missing):
     from hsslam.eval.sweep_table import format_row

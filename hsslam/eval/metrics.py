@@ -68,6 +68,20 @@ SLAM may remove it), never merged with a real node; a branch misread at a visit 
 right in the map. Position errors compare a pose at a phantom with the phantom's position, and
 a pose at a node with the meet point even when the robot stopped off it (the map node stands
 for the meet point: its error includes the stop's).
+
+A missed node the robot never stopped at cannot be mapped by any SLAM: it drove through it
+each time (or once, and nothing the map held led back to it), and a branch that leaves only
+from it (a dead end behind it) was never seen. So beside the strict rule, the map is **right
+where observed** (``map_correct_observed``) when every map node is closed and
+
+1. the map nodes cover every place the robot stopped at (every GVG node among them exactly
+   once, each phantom at most once), and
+2. the multiset of their edges' steps, phantoms contracted, is the GVG's multiset of the
+   edges the robot drove (wholly or in part, through the nodes it passed or the spurious
+   nodes it stopped at).
+
+Without missed nodes the two rules agree (a closed map whose nodes are right has driven every
+edge). ``unobserved_nodes`` counts the GVG nodes the robot never stopped at.
 """
 
 from __future__ import annotations
@@ -150,6 +164,8 @@ class RunMetrics:
     correspondence: dict[int, int] = field(default_factory=dict)
     map_node_ate_m: float = float("nan")
     known_wrong: int = 0
+    map_correct_observed: bool = False
+    unobserved_nodes: int = 0
 
 
 def first_error(verdicts: list[str]) -> int | None:
@@ -232,6 +248,56 @@ def map_equals_gvg(
     contracted = contract_phantoms(steps, {p: phantoms[p] for p in fake if p in phantoms})
     truth = Counter(tuple(sorted((e.u, e.v))) for e in gvg.edges)
     return contracted == truth
+
+
+def map_equals_observed(
+    map_edges: list[tuple[int, int]],
+    corr: dict[int, int],
+    gvg: GVG,
+    all_closed: bool,
+    paths: Sequence[Sequence[int]],
+    *,
+    phantoms: Mapping[int, Phantom] | None = None,
+    edge_passed: Sequence[tuple[int, ...]] | None = None,
+) -> bool:
+    """Whether the topological map is right where the robot observed the world (the module
+    docstring's second rule): ``paths`` are the true paths of its traversals, each the
+    places from its start to its stop with the meet nodes driven through undetected between
+    them; ``corr``, ``phantoms`` and ``edge_passed`` as for :func:`map_equals_gvg`."""
+    phantoms = phantoms or {}
+    if not all_closed:
+        return False
+    stops = {p for path in paths for p in (path[0], path[-1])} if paths else set()
+    real = [p for p in corr.values() if p >= 0]
+    fake = [p for p in corr.values() if p < 0]
+    if len(set(real)) != len(real) or set(real) != {p for p in stops if p >= 0}:
+        return False
+    if len(set(fake)) != len(fake):
+        return False
+    driven = driven_edges(paths, phantoms)
+    steps = expand_map_edges(map_edges, corr, edge_passed)
+    contracted = contract_phantoms(steps, {p: phantoms[p] for p in fake if p in phantoms})
+    truth = Counter(pair for e in gvg.edges if (pair := _step(e.u, e.v)) in driven)
+    return contracted == truth
+
+
+def driven_edges(
+    paths: Sequence[Sequence[int]], phantoms: Mapping[int, Phantom] | None = None
+) -> set[tuple[int, int]]:
+    """The GVG node pairs ``(u, v)`` (sorted) whose edges the true ``paths`` drove, wholly or
+    in part: each step between two GVG nodes, and for a step to a spurious node (a
+    ``"pass"`` phantom) the edge it lies on; a false branch's dead end is no GVG edge."""
+    phantoms = phantoms or {}
+    out: set[tuple[int, int]] = set()
+    for path in paths:
+        for p, q in itertools.pairwise(path):
+            for a in (p, q):
+                if a < 0 and a in phantoms and phantoms[a].kind == "pass":
+                    u, v = phantoms[a].anchor[:2]
+                    out.add(_step(u, v))
+            if p >= 0 and q >= 0:
+                out.add(_step(p, q))
+    return out
 
 
 def expand_map_edges(
@@ -366,6 +432,19 @@ def evaluate_run(
     clean = counts.correct if first is None else first
     visits = [0, *(a.map_node for a in arrivals)]
     where = [start_true_node, *true_nodes]
+    paths = [(where[i], *places.passed_of(i), where[i + 1]) for i in range(len(true_nodes))] or [
+        (start_true_node,)
+    ]
+    observed = map_equals_observed(
+        map_edges,
+        corr,
+        gvg,
+        all_closed,
+        paths,
+        phantoms=places.phantoms,
+        edge_passed=edge_passed,
+    )
+    stopped = {p for p in where if p >= 0}
     return RunMetrics(
         counts,
         success,
@@ -378,6 +457,8 @@ def evaluate_run(
         dict(corr),
         map_node_ate(estimates, corr, gvg, places.phantoms),
         wrong_known_moves(arrivals, list(true_nodes), corr),
+        observed,
+        sum(n not in stopped for n in gvg.node_ids),
     )
 
 

@@ -241,12 +241,19 @@ class RunReport:
         """The robot's fault rates and, from ground truth, what they did in this run
         (``drawn``; ``None`` without truth): meet nodes driven through and stops at meet
         nodes (the chances to miss one), spurious places reached by kind, misread branches,
-        the stops' RMS offset (metres) and the cluttered beams; and the known moves that
-        ended elsewhere than the map said (:mod:`hsslam.eval.metrics`)."""
+        the stops' RMS offset (metres) and the cluttered beams; the known moves that ended
+        elsewhere than the map said; the GVG nodes the robot never stopped at, and whether
+        the map is right where observed (:mod:`hsslam.eval.metrics`)."""
         rates = self.setup.robot.faults.to_dict()
         m = self.metrics
         if m is None:
-            return {"rates": rates, "drawn": None, "known_moves_wrong": None}
+            return {
+                "rates": rates,
+                "drawn": None,
+                "known_moves_wrong": None,
+                "unobserved_nodes": None,
+                "map_correct_observed": None,
+            }
         truths = [t.truth for t in self.traversals if t.truth is not None]
         meet = set(self.gvg.meet_nodes)
         offsets = np.array([t.stop_offset for t in truths], dtype=float).reshape(-1, 2)
@@ -264,7 +271,13 @@ class RunReport:
             "cluttered_beams": sum(t.clutter_beams for t in truths),
             "beams": sum(len(t.arrival.scan.ranges) for t in self.traversals),
         }
-        return {"rates": rates, "drawn": drawn, "known_moves_wrong": m.known_wrong}
+        return {
+            "rates": rates,
+            "drawn": drawn,
+            "known_moves_wrong": m.known_wrong,
+            "unobserved_nodes": m.unobserved_nodes,
+            "map_correct_observed": m.map_correct_observed,
+        }
 
     def _injection_summary(self) -> dict[str, Any]:
         """What became of the injected false closures (:mod:`hsslam.slam.injection`; all 0

@@ -68,6 +68,9 @@ class SweepRecord:
     ambiguous: int = 0
     success_rate: float = math.nan
     map_correct: bool = False
+    #: The map right where the robot observed the world (``summary.json``
+    #: ``perception_faults.map_correct_observed``; :mod:`hsslam.eval.metrics`).
+    map_correct_observed: bool = False
     first_error: int = -1
     clean_fraction: float = math.nan
     travel_length_m: float = math.nan
@@ -139,6 +142,7 @@ def record_from_report(spec: RunSpec, report: RunReport) -> SweepRecord:
         ambiguous=a.ambiguous,
         success_rate=float(m.success_rate),
         map_correct=bool(m.map_correct),
+        map_correct_observed=bool(m.map_correct_observed),
         first_error=_int_or(m.first_error, -1),
         clean_fraction=_float(m.clean_fraction),
         travel_length_m=float(travel),
@@ -314,12 +318,13 @@ def _check_key(record: SweepRecord, source: str) -> None:
 
 #: Columns added after tables were first written, newest last, one tuple per version that
 #: added some; an older table's rows take the fields' defaults (``associator`` ``mlda``, the
-#: hypothesis and injection counts 0: a table written before they were recorded says nothing
-#: of them).
+#: hypothesis and injection counts 0, ``map_correct_observed`` false: a table written
+#: before they were recorded says nothing of them).
 _ADDED_COLUMNS: tuple[tuple[str, ...], ...] = (
     ("associator",),
     tuple(c for c in COLUMNS if c.startswith("hypotheses_")),
     ("injected", "injected_detected", "injected_undone"),
+    ("map_correct_observed",),
 )
 
 
