@@ -14,6 +14,7 @@ from hsslam.config import SLAMConfig
 from hsslam.pipeline import slam_for
 from hsslam.robot import RobotParams, Simulator
 from hsslam.robot.faults import PerceptionFaults
+from hsslam.slam.records import traversal_length
 from hsslam.slam.stepper import straightest_way, ways_through
 from hsslam.world.analytic import plus_world
 
@@ -131,6 +132,59 @@ def test_a_node_an_earlier_drive_missed_splits_the_edge_it_was_in():
     assert b.neighbour_link(west, 0).length + b.neighbour_link(east, 0).length == pytest.approx(
         26.0, rel=0.02
     )
+
+
+class _Script:
+    """A missed-node stream that misses the meet nodes reached while ``miss`` is true, one
+    draw each: ``[True, False]`` drives through the first and stops at the second."""
+
+    def __init__(self, miss: list[bool]) -> None:
+        self.miss = list(miss)
+
+    def random(self) -> float:
+        return 0.0 if self.miss.pop(0) else 1.0
+
+
+def test_an_exploring_drive_through_a_mapped_node_is_the_known_move_beyond_it():
+    """The 2 x 2 lattice of ``two_piece_grid`` (sides 0 south, 1 west, 3 east, 7 north of
+    centre 2). Mapped: 1, 2 (by 1's spoke), 7 (north of 2) and 3 (7's ring edge east). Then
+    from 3 through its unexplored spoke the robot drives through the centre undetected and on
+    west to 1, entering 1 by its spoke, which is explored: MLDA has no candidate (its
+    candidates enter through unexplored slots), and the arrival, a new place next to the
+    mapped 1, made a duplicate. With missed nodes told it is the known move 2 -> 1 after the
+    new edge 3 -> 2 (``HypothesisStepper._passed_mapped``): 3's spoke is linked to the
+    centre's east slot."""
+    from hsslam.gvg import extract_gvg
+    from hsslam.gvg.pieces import select_piece
+
+    from .helpers import two_piece_grid
+
+    grid = two_piece_grid()
+    gvg = select_piece(grid, extract_gvg(grid, largest_only=False)).gvg
+    params = RobotParams(**PARAMS, faults=PerceptionFaults(missed_nodes=0.5))
+    sim = Simulator(grid, gvg, params, seed=0, start_node=1)
+    sim.fault_streams._streams["missed_nodes"] = _Script([False, False, False, True, False])
+    slam = _slam(params, 0.05)
+    slam.start(sim.observe())
+    for target in (2, 7, 3):
+        _, arrival = _drive(slam, sim, target)
+        assert arrival.outcome == "new"
+    west, centre, north, east = 0, 1, 2, 3
+    t, arrival = _drive(slam, sim, 2)
+    assert t.truth.passed == (2,) and t.truth.to_node == 1
+    assert (arrival.outcome, arrival.map_node) == ("known", west)
+    b = slam.belief
+    link = b.neighbour_link(east, t.slot)
+    assert link is not None and link.node == centre
+    # The centre's slot towards the east side, and the new leg's length: the drive's less
+    # the known centre - west edge (20.0 and 19.5 m of GVG).
+    assert b.neighbour(centre, link.slot) == (east, t.slot)
+    spoke = next(s for s in range(4) if (b.neighbour(centre, s) or (None,))[0] == west)
+    assert link.length == pytest.approx(
+        traversal_length(t) - b.neighbour_link(centre, spoke).length, abs=1e-9
+    )
+    assert link.length == pytest.approx(20.0, rel=0.1)
+    assert north not in (link.node, arrival.map_node)
 
 
 def test_the_stated_clutter_reaches_every_scan_test_the_slam_makes():

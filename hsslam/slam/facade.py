@@ -176,6 +176,11 @@ class HSSLAM:
             if self.config.association.repeat_odometry
             else None
         )
+        self.hypotheses.stepper.odometry = self.odometry
+        prior = self.edge_prior
+        self.hypotheses.stepper.edge_density = (
+            None if prior is None else lambda o, c: prior.log_density(edge_frame(o, direction), c)
+        )
         self._step_hypotheses(traversal, visit, odo, cov, log_edge, shape)
         if self.hypotheses.revived and self.calibration.calibrations:
             # Revived hypotheses were pruned under an older odometry model, perhaps.

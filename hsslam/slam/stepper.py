@@ -20,7 +20,9 @@ With ``association.missed_nodes`` (the robot may drive through a meet point unde
 known move that does not fit (another degree, or an innovation p below
 :data:`MISS_SUSPICION`) also forks the ways a missed node explains it
 (:meth:`HypothesisStepper._missed`), and a lone hypothesis is contradicted only when none
-fits.
+fits; an arrival through an unexplored edge is also offered the readings in which an earlier
+drive hid a node (:meth:`HypothesisStepper._found_from_side`) or this drive passed a mapped
+one (:meth:`HypothesisStepper._passed_mapped`).
 
 With ``injection.false_closures`` an arrival chosen by the
 :class:`~hsslam.slam.injection.FalseClosureInjector` is first forced to a wrong match, on a
@@ -43,6 +45,7 @@ from hsslam.associate.odometry import innovation_log_likelihood
 from hsslam.associate.records import NO_SLOT, wrap
 from hsslam.backend import GateResult
 from hsslam.config import SLAMConfig
+from hsslam.odometry import OdometryModel
 from hsslam.records import Arrival
 from hsslam.robot.records import Observation, Traversal
 from hsslam.slam.association import Association, Continuation, Interpretation, nodes_within
@@ -103,6 +106,13 @@ class HypothesisStepper:
         self.injector = injector
         self.pruned: Counter[str] = Counter()
         self.forks = 0
+        #: The odometry model of the traversals (the facade keeps it current), for the
+        #: prefix of a drive that passed a node undetected (:meth:`_passes_by`); None: not
+        #: checked.
+        self.odometry: OdometryModel | None = None
+        #: The edge prior's log density of a drive's odometry from the current departure
+        #: (the facade sets it each move), or None.
+        self.edge_density = None
         #: Why the latest contradicted hypothesis was dropped (for the tracker's error).
         self.last_contradiction = ""
         #: Hypotheses a forced closure replaced, as they were before the move; the tracker
@@ -424,10 +434,14 @@ class HypothesisStepper:
     def _passed_through(
         self, h: MapHypothesis, m: _Move, node: int, entry: int
     ) -> list[MapHypothesis]:
+        out: list[MapHypothesis] = []
+        for way in ways_through(h.signatures[node].slot_angles, entry, self.association.angle_tol):
+            out.extend(self._passed_on(h, m, node, way))
+        return out
+
+    def _passed_on(self, h: MapHypothesis, m: _Move, node: int, way: int) -> list[MapHypothesis]:
+        """:meth:`_passed_through` on along ``way`` of ``node``."""
         t, visit = m.t, m.visit
-        way = straightest_way(h.signatures[node].slot_angles, entry)
-        if way is None:
-            return []
         beyond = h.belief.neighbour(node, way)
         if beyond is None:  # on into an unexplored way: associate the arrival from there
             edge = h.belief.neighbour_link(visit.node, m.depart_slot)
@@ -607,10 +621,91 @@ class HypothesisStepper:
         m: _Move,
         decision: Decision,
     ) -> list[MapHypothesis]:
-        side = self._found_from_side(h, m) if self.config.association.missed_nodes > 0 else []
+        side: list[MapHypothesis] = []
+        if self.config.association.missed_nodes > 0:
+            side = [*self._found_from_side(h, m), *self._passed_mapped(h, m)]
         if side:
             self.forks += len(side)
         return [*self._branch_open(h, m, decision), *side]
+
+    def _passed_mapped(self, h: MapHypothesis, m: _Move) -> list[MapHypothesis]:
+        """With ``association.missed_nodes``: the robot, leaving map node ``X`` through an
+        unexplored way, drove through a *mapped* node ``N`` undetected, entering it through
+        one of its unexplored slots ``e``, and on along ``N``'s straightest way from ``e``
+        (:func:`ways_through`) into an explored edge, so it stands at that edge's far node
+        ``M``, entered through the edge's slot: a known move to ``M`` from ``X`` (the
+        traversal's odometry is ``X``'s to ``M``'s), tested like one (alignment, odometry
+        gate, scan where scans are unique). Candidates ``N``: nodes within the traversal's
+        length of ``X``. Each passing one is a fork of ``h`` scored as the known move plus
+        ``log(missed_nodes)``, ``X``'s slot linked to ``N``'s ``e`` with the rest of the
+        length.
+
+        Why. MLDA's candidates are entered through unexplored slots, so this arrival had
+        none that is right: it became a new place next to the mapped ``M`` (a duplicate,
+        whose edges the robot then drives as new ones). On the 60-node varied world at
+        u = 0.2 with ``--missed-nodes 0.05`` told (sweep seed index 0), the first arrival
+        that no live hypothesis explained, at traversal 53, was this case."""
+        t, visit = m.t, m.visit
+        here = visit.node
+        length = traversal_length(t)
+        cfg = self.config.association
+        log_miss = math.log(cfg.missed_nodes)
+        out: list[MapHypothesis] = []
+        for node in nodes_within(h, here, length):
+            if node == here:
+                continue
+            angles = h.signatures[node].slot_angles
+            for entry in h.belief.unexplored_slots(node):
+                for way in ways_through(angles, entry, self.association.angle_tol):
+                    beyond = h.belief.neighbour(node, way)
+                    if beyond is None or beyond[0] in (here, node):
+                        continue
+                    far, far_entry = beyond
+                    rest = length - h.belief.neighbour_link(node, way).length
+                    if rest <= 0.0 or not self._passes_by(h, m, node, entry, rest):
+                        continue
+                    alignment = self.frontend.known_alignment(
+                        t.arrival, h.signatures[far], far_entry
+                    )
+                    if alignment is None:
+                        continue
+                    gate = self._known_gate(h, m, far, alignment)
+                    if gate.p_value <= cfg.gamma_o or self.association.known_scan_fails(
+                        t.arrival, h.signatures[far], alignment.heading
+                    ):
+                        continue
+                    child = h.fork()
+                    child.belief.link(here, m.depart_slot, node, entry, rest)
+                    child.score += self._known_score(h, m, far, alignment, gate) + log_miss
+                    self._move_known(child, m, far, alignment)
+                    if genus(child.belief) > 0:
+                        child.flag = "planarity"
+                    out.append(child)
+        return out
+
+    def _passes_by(self, h: MapHypothesis, m: _Move, node: int, entry: int, along: float) -> bool:
+        """Whether the traversal's odometry after its first ``along`` metres puts the robot at
+        ``node``, heading in through slot ``entry`` (the odometry gate at ``node`` passes,
+        ``p > gamma_o``), and the edge prior finds that leg at least as likely an edge as the
+        whole drive. True when the stepper has no odometry model to integrate the prefix
+        with."""
+        if self.odometry is None:
+            return True
+        enc = np.asarray(m.t.encoders, dtype=float)
+        reach = np.cumsum(np.abs(enc).sum(axis=1) / 2.0)
+        k = min(max(int(np.searchsorted(reach, along)) + 1, 1), len(enc))
+        odo, cov = self.odometry.relative_pose(enc[:k])
+        if self.edge_density is not None and m.log_edge is not None:
+            # The leg to the node passed is an edge; the whole drive, under this reading, is
+            # not: a leg the edge prior finds less likely than the whole drive is no edge.
+            leg = self.edge_density(odo, cov)
+            if leg is None or leg < m.log_edge:
+                return False
+        angles = h.signatures[node].slot_angles
+        heading = wrap(float(angles[entry]) + math.pi)
+        test = self.frontend.odometry_test(h.graph, m.visit, odo, cov, len(angles))
+        gate = test.gate(node, Alignment(heading, (entry,), 0.0))
+        return gate.p_value > self.config.association.gamma_o
 
     def _found_from_side(self, h: MapHypothesis, m: _Move) -> list[MapHypothesis]:
         """With ``association.missed_nodes``: the robot, leaving map node ``X`` through an
