@@ -275,3 +275,37 @@ def test_a_node_missed_on_an_edges_first_drive_and_reached_from_its_side_splits_
     assert s["perception_faults"]["drawn"]["meet_nodes_passed"] >= 5
     assert s["map_correct"] is True and s["success_rate"] == 1.0
     assert (s["gvg_nodes"], s["mapped_nodes"]) == (67, 67)
+
+
+def _length_parts(drive_m: float):
+    """Node 0 with a 10 m edge (slot 0) to node 1 east, missed nodes told, an odometry model
+    with k = 1e-4 m; a drive of ``drive_m`` along that edge."""
+    from hsslam.odometry import OdometryModel
+    from hsslam.robot.records import Traversal
+    from hsslam.slam.stepper import _Move
+    from tests.test_slam_parts import ANGLES_B, ODO_COV, Parts, obs
+
+    parts = Parts(SLAMConfig.from_dict({"association": {"missed_nodes": 0.05}}))
+    parts.stepper.odometry = OdometryModel(wheelbase=0.5, k_r=1e-4, k_l=1e-4)
+    h = parts.hypothesis([(10.0, 0.0)])
+    half = drive_m / 2.0
+    enc = np.array([[half, half], [half, half]])
+    t = Traversal(0, 0, np.zeros(3), np.eye(3), enc, drive_m, obs(ANGLES_B, 0), None)
+    return parts.stepper, h, _Move(t, h.visit, 0, np.array([drive_m, 0.0, 0.0]), ODO_COV)
+
+
+@pytest.mark.parametrize("drive_m", [10.0, 10.1, 20.0, 5.0])
+def test_a_drives_length_against_its_known_edges_says_whether_a_node_was_missed(drive_m):
+    """The path length is measured to centimetres where the pose is known to metres: a drive
+    as long as its known edge (within the gate) is neither a drive on through the node nor a
+    stop at a node inside the edge; only a longer one may be the first, a shorter one the
+    second."""
+    stepper, h, m = _length_parts(drive_m)
+    sd = math.sqrt(2e-4 / 4.0 * (drive_m + 10.0) + 2 * 1e-3**2)
+    z = stepper._length_z(h, m)
+    assert z == pytest.approx((drive_m - 10.0) / sd, rel=1e-9)
+    gate = stepper._length_gate
+    assert gate == pytest.approx(math.sqrt(23.928), rel=1e-3)  # chi2.isf(1e-6, 1)
+    assert (stepper._passed_through(h, m, 1, 0) == []) == (z < gate)
+    inside = stepper._found_inside(h, m, 1, 0)
+    assert (inside == []) == (z > -gate)

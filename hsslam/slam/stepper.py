@@ -38,6 +38,7 @@ from collections import Counter
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.special import chdtri
 
 from hsslam.associate import Alignment, Candidate, Decision, NodeSignature
 from hsslam.associate.deterministic import misread_alignments
@@ -106,6 +107,9 @@ class HypothesisStepper:
         self.injector = injector
         self.pruned: Counter[str] = Counter()
         self.forks = 0
+        #: A drive's length this many standard deviations off its known edge's is no known
+        #: move along it (the two-sided chi-square(1) tail ``gamma_o``; :meth:`_length_z`).
+        self._length_gate = math.sqrt(float(chdtri(1, config.association.gamma_o)))
         #: The odometry model of the traversals (the facade keeps it current), for the
         #: prefix of a drive that passed a node undetected (:meth:`_passes_by`); None: not
         #: checked.
@@ -299,7 +303,9 @@ class HypothesisStepper:
         alternatives: list[MapHypothesis] = []
         if several or miss > 0.0:
             gate = self._known_gate(h, m, node, alignment)
-            if gate.p_value < MISS_SUSPICION and miss > 0.0:
+            z = self._length_z(h, m) if miss > 0.0 else None
+            length_off = z is not None and abs(z) > self._length_gate
+            if miss > 0.0 and (gate.p_value < MISS_SUSPICION or length_off):
                 # Forks of h before this move: the node missed now, or one missed before.
                 alternatives = self._missed(h, m, node, entry)
                 self.forks += len(alternatives)
@@ -434,10 +440,36 @@ class HypothesisStepper:
     def _passed_through(
         self, h: MapHypothesis, m: _Move, node: int, entry: int
     ) -> list[MapHypothesis]:
+        z = self._length_z(h, m)
+        if z is not None and z < self._length_gate:
+            return []  # the drive was not longer than the edge: it did not go on
         out: list[MapHypothesis] = []
         for way in ways_through(h.signatures[node].slot_angles, entry, self.association.angle_tol):
             out.extend(self._passed_on(h, m, node, way))
         return out
+
+    def _length_z(self, h: MapHypothesis, m: _Move) -> float | None:
+        """How far the drive's length is from the known edge's it took, in standard
+        deviations: ``(L - E) / sigma`` for the drive's odometric length ``L`` and the edge's
+        ``E`` (the drive that made it), ``sigma^2`` the two lengths' wheel noise (``(k_r +
+        k_l) / 4`` per metre each), the odometry floor and the stops (``2 sigma_floor^2 + 4
+        stop_sigma^2``). None without the odometry model or the edge.
+
+        Why. A drive through a missed node is longer than the edge by the next edge, one
+        that stopped at a node inside a long edge shorter: the pose gate sees that only
+        weakly where the map is uncertain (u = 0.2: twice an edge's length is some 5 sigma
+        of position), the path length to decimetres (60-node varied world, sweep seed index
+        6: a drive back along a 407.6 m edge of 407.3 m, its pose gate at p 4e-4, was read as
+        a stop at a node inside the edge 4 m from its end)."""
+        if self.odometry is None:
+            return None
+        edge = h.belief.neighbour_link(m.visit.node, m.depart_slot)
+        if edge is None:
+            return None
+        drive, od = traversal_length(m.t), self.odometry
+        var = (od.k_r + od.k_l) / 4.0 * (drive + edge.length)
+        var += 2.0 * od.floor[0] ** 2 + 4.0 * od.stop_sigma**2
+        return (drive - edge.length) / math.sqrt(var)
 
     def _passed_on(self, h: MapHypothesis, m: _Move, node: int, way: int) -> list[MapHypothesis]:
         """:meth:`_passed_through` on along ``way`` of ``node``."""
@@ -465,6 +497,9 @@ class HypothesisStepper:
         visit = m.visit
         if node == visit.node or m.t.arrival.node_type != "meet":
             return []
+        z = self._length_z(h, m)
+        if z is not None and z > -self._length_gate:
+            return []  # the drive was not shorter than the edge: it stopped at its end
         split = h.fork()
         edge = split.belief.unlink(visit.node, m.depart_slot)
         split.strategy.reset()  # its plans ran along the edge this splits
