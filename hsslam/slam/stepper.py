@@ -48,6 +48,7 @@ from hsslam.backend import GateResult
 from hsslam.config import SLAMConfig
 from hsslam.odometry import OdometryModel
 from hsslam.records import Arrival
+from hsslam.robot.faults import MAX_MISSED_CHAIN
 from hsslam.robot.records import Observation, Traversal
 from hsslam.slam.association import Association, Continuation, Interpretation, nodes_within
 from hsslam.slam.frontend import ArrivalFrontend
@@ -444,16 +445,25 @@ class HypothesisStepper:
         if z is not None and z < self._length_gate:
             return []  # the drive was not longer than the edge: it did not go on
         out: list[MapHypothesis] = []
+        edge = h.belief.neighbour_link(m.visit.node, m.depart_slot)
+        along = edge.length if edge is not None else 0.0
         for way in ways_through(h.signatures[node].slot_angles, entry, self.association.angle_tol):
-            out.extend(self._passed_on(h, m, node, way))
+            out.extend(self._passed_on(h, m, node, way, along, 1))
         return out
 
     def _length_z(self, h: MapHypothesis, m: _Move) -> float | None:
         """How far the drive's length is from the known edge's it took, in standard
-        deviations: ``(L - E) / sigma`` for the drive's odometric length ``L`` and the edge's
-        ``E`` (the drive that made it), ``sigma^2`` the two lengths' wheel noise (``(k_r +
-        k_l) / 4`` per metre each), the odometry floor and the stops (``2 sigma_floor^2 + 4
-        stop_sigma^2``). None without the odometry model or the edge.
+        deviations (:meth:`_path_z` of that one edge); None without the edge."""
+        edge = h.belief.neighbour_link(m.visit.node, m.depart_slot)
+        return None if edge is None else self._path_z(m, edge.length, 1)
+
+    def _path_z(self, m: _Move, known: float, edges: int) -> float | None:
+        """How far the drive's length is from a known path's, in standard deviations: ``(L -
+        E) / sigma`` for the drive's odometric length ``L`` and the path's ``E`` (the sum of
+        its ``edges`` known edges' lengths, each that of the drive that made it), ``sigma^2``
+        the lengths' wheel noise (``(k_r + k_l) / 4`` per metre), the odometry floor and the
+        stops at each of the drives (``(1 + edges) (sigma_floor^2 + 2 stop_sigma^2)``). None
+        without the odometry model.
 
         Why. A drive through a missed node is longer than the edge by the next edge, one
         that stopped at a node inside a long edge shorter: the pose gate sees that only
@@ -463,23 +473,39 @@ class HypothesisStepper:
         a stop at a node inside the edge 4 m from its end)."""
         if self.odometry is None:
             return None
-        edge = h.belief.neighbour_link(m.visit.node, m.depart_slot)
-        if edge is None:
-            return None
         drive, od = traversal_length(m.t), self.odometry
-        var = (od.k_r + od.k_l) / 4.0 * (drive + edge.length)
-        var += 2.0 * od.floor[0] ** 2 + 4.0 * od.stop_sigma**2
-        return (drive - edge.length) / math.sqrt(var)
+        var = (od.k_r + od.k_l) / 4.0 * (drive + known)
+        var += (1 + edges) * (od.floor[0] ** 2 + 2.0 * od.stop_sigma**2)
+        return (drive - known) / math.sqrt(var)
 
-    def _passed_on(self, h: MapHypothesis, m: _Move, node: int, way: int) -> list[MapHypothesis]:
-        """:meth:`_passed_through` on along ``way`` of ``node``."""
+    def _passed_on(
+        self, h: MapHypothesis, m: _Move, node: int, way: int, along: float, edges: int
+    ) -> list[MapHypothesis]:
+        """:meth:`_passed_through` on along ``way`` of ``node``, after ``along`` metres of
+        ``edges`` known edges; where the drive is still longer than the path by more than the
+        length gate, on through the next node too (each one more scored
+        ``log(missed_nodes)``; at most :data:`~hsslam.robot.faults.MAX_MISSED_CHAIN`)."""
         t, visit = m.t, m.visit
         beyond = h.belief.neighbour(node, way)
         if beyond is None:  # on into an unexplored way: associate the arrival from there
-            edge = h.belief.neighbour_link(visit.node, m.depart_slot)
-            rest = traversal_length(t) - (edge.length if edge is not None else 0.0)
+            rest = traversal_length(t) - along
             return self._explore_from(h, m, (node, way), max(rest, 0.01 * traversal_length(t)))
         far, far_entry = beyond
+        total = along + h.belief.neighbour_link(node, way).length
+        z = self._path_z(m, total, edges + 1)
+        if z is not None and z > self._length_gate:  # longer still: on through ``far``
+            if edges >= MAX_MISSED_CHAIN or far == visit.node:
+                return []
+            out = []
+            for on in ways_through(
+                h.signatures[far].slot_angles, far_entry, self.association.angle_tol
+            ):
+                for child in self._passed_on(h, m, far, on, total, edges + 1):
+                    child.score += math.log(self.config.association.missed_nodes)
+                    out.append(child)
+            return out
+        if z is not None and z < -self._length_gate:
+            return []  # shorter than the path: the robot did not get that far
         alignment = self.frontend.known_alignment(t.arrival, h.signatures[far], far_entry)
         if alignment is None or far == visit.node:
             return []
