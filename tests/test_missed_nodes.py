@@ -187,6 +187,64 @@ def test_an_exploring_drive_through_a_mapped_node_is_the_known_move_beyond_it():
     assert north not in (link.node, arrival.map_node)
 
 
+def _drive_edge(slam, sim, target):
+    """Leave along the GVG edge to world node ``target`` (its direction 5 m out: a ring edge
+    leaves at right angles to the straight line to its far end)."""
+    here = sim.node
+    edge = next(e for e in sim.gvg.edges if {e.u, e.v} == {here, target})
+    poly = edge.polyline if edge.u == here else edge.polyline[::-1]
+    along = np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))
+    point = poly[1 + int(np.searchsorted(along, 5.0))]
+    d = point - np.array(sim.gvg.node(here).xy)
+    want = math.atan2(d[1], d[0]) - sim.pose[2]
+    angles = np.asarray(sim.observe().edge_angles)
+    diffs = np.abs((angles - want + math.pi) % (2 * math.pi) - math.pi)
+    t = sim.traverse(int(np.argmin(diffs)))
+    return t, slam.process(t)
+
+
+def test_a_known_move_on_through_two_missed_nodes_is_the_move_beyond_both():
+    """The 2 x 2 lattice: mapped 1 (west), 2 (centre), 3 (east), 7 (north) and the edges
+    1-2, 2-3, 3-7 and 7-1. Then along the known spoke 1 -> 2 the robot drives through the
+    centre and through the east side undetected (two misses in a row) and on along a ring
+    edge: the drive is longer than 1-2 and than 1-2-3 by more than the length gate, so the
+    reading goes on through both nodes (``_passed_on``) to where it stands, and is among the
+    live hypotheses (on a world this small a duplicate of 1 made at the fourth arrival, while
+    the look-alike rate was in doubt, explains the drive as a new edge and leads by 2.8
+    nats: the reading pays ``log(missed_nodes)`` twice)."""
+    from hsslam.gvg import extract_gvg
+    from hsslam.gvg.pieces import select_piece
+
+    from .helpers import two_piece_grid
+
+    grid = two_piece_grid()
+    gvg = select_piece(grid, extract_gvg(grid, largest_only=False)).gvg
+    params = RobotParams(**PARAMS, faults=PerceptionFaults(missed_nodes=0.5))
+    sim = Simulator(grid, gvg, params, seed=0, start_node=1)
+    sim.fault_streams._streams["missed_nodes"] = _Script([False] * 4 + [True, True, False])
+    slam = _slam(params, 0.05)
+    slam.start(sim.observe())
+    for target, outcome in ((2, "new"), (3, "new"), (7, "new"), (1, "match")):
+        _, arrival = _drive_edge(slam, sim, target)
+        assert arrival.outcome == outcome
+    west, east, north = 0, 2, 3
+    t, _ = _drive_edge(slam, sim, 2)
+    assert t.truth.passed == (2, 3) and t.truth.to_node == 0  # the south side, not mapped
+    readings = [
+        h
+        for h in slam.hypotheses.alive
+        if h.arrivals[-2].outcome == "match"
+        and h.arrivals[-2].map_node == west
+        and h.arrivals[-1].outcome == "new"
+        and h.belief.neighbour(h.arrivals[-1].map_node, t.arrival.arrival_index)[0] == east
+    ]
+    assert len(readings) == 1
+    # The new edge hangs from the east side's unexplored ring slot (not the one to north).
+    (h,) = readings
+    hang = h.belief.neighbour(h.arrivals[-1].map_node, t.arrival.arrival_index)[1]
+    assert h.belief.neighbour(east, hang)[0] != north
+
+
 def test_the_stated_clutter_reaches_every_scan_test_the_slam_makes():
     from hsslam.associate.scan import clutter_outliers
 
