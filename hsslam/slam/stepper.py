@@ -303,18 +303,9 @@ class HypothesisStepper:
             raise SLAMError(f"traversal {t.step}: {why}")
         alternatives: list[MapHypothesis] = []
         if several or miss > 0.0:
-            gate = self._known_gate(h, m, node, alignment)
-            z = self._length_z(h, m) if miss > 0.0 else None
-            length_off = z is not None and abs(z) > self._length_gate
-            if miss > 0.0 and (gate.p_value < MISS_SUSPICION or length_off):
-                # Forks of h before this move: the node missed now, or one missed before.
-                alternatives = self._missed(h, m, node, entry)
-                self.forks += len(alternatives)
-            if several or alternatives:
-                h.score += self._known_score(h, m, node, alignment, gate)
-                h.score += self.association.misread_penalty(alignment)
-                if gate.p_value <= cfg.gamma_o and (flag or alternatives):
-                    h.flag = "chi2"
+            alternatives, kept = self._weigh_known(h, m, node, entry, alignment, several, flag)
+            if not kept:
+                return alternatives
         if (
             cfg.multi_hypothesis
             and h.flag is None
@@ -325,6 +316,47 @@ class HypothesisStepper:
             alignment = self._settle_branches(h, node, alignment, t.arrival)
         self._move_known(h, m, node, alignment)
         return [h, *alternatives]
+
+    def _weigh_known(
+        self,
+        h: MapHypothesis,
+        m: _Move,
+        node: int,
+        entry: int,
+        alignment: Alignment,
+        several: bool,
+        flag: bool,
+    ) -> tuple[list[MapHypothesis], bool]:
+        """A known move's evidence in ``h`` (its score among several, the ``chi2`` flag) and
+        the missed-node readings it calls for (forks of ``h`` before the move); ``False``
+        when the drive's length rules the edge out (more than the length gate off it, with
+        missed nodes told): then only the readings remain, and none is a contradiction."""
+        cfg = self.config.association
+        miss = cfg.missed_nodes if cfg.multi_hypothesis else 0.0
+        gate = self._known_gate(h, m, node, alignment)
+        z = self._length_z(h, m) if miss > 0.0 else None
+        length_off = z is not None and abs(z) > self._length_gate
+        alternatives: list[MapHypothesis] = []
+        if miss > 0.0 and (gate.p_value < MISS_SUSPICION or length_off):
+            # Forks of h before this move: the node missed now, or one missed before.
+            alternatives = self._missed(h, m, node, entry)
+            self.forks += len(alternatives)
+        if length_off:
+            if alternatives:
+                self.forks -= 1  # (they replace h)
+            else:
+                self.pruned["topology"] += 1
+                self.last_contradiction = (
+                    f"a drive of {traversal_length(m.t):.1f} m along known edge "
+                    f"{h.visit.node}-{node} ({z:+.1f} sigma of its length)"
+                )
+            return alternatives, False
+        if several or alternatives:
+            h.score += self._known_score(h, m, node, alignment, gate)
+            h.score += self.association.misread_penalty(alignment)
+            if gate.p_value <= cfg.gamma_o and (flag or alternatives):
+                h.flag = "chi2"
+        return alternatives, True
 
     def _misread_known(
         self, obs: Observation, signature: NodeSignature, entry: int
