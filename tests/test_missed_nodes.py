@@ -367,3 +367,18 @@ def test_a_drives_length_against_its_known_edges_says_whether_a_node_was_missed(
     assert (stepper._passed_through(h, m, 1, 0) == []) == (z < gate)
     inside = stepper._found_inside(h, m, 1, 0)
     assert (inside == []) == (z > -gate)
+
+
+@pytest.mark.parametrize(("drive_m", "kept"), [(10.0, True), (10.1, True), (20.0, False)])
+def test_a_known_move_whose_drive_is_off_its_edges_length_is_not_that_edge(drive_m, kept):
+    """A drive twice as long as its known edge is a drive through a missed node (or
+    several), never the plain known move, even where the pose gate would pass it: only the
+    readings remain, and without one the arrival contradicts the hypothesis."""
+    stepper, h, m = _length_parts(drive_m)
+    alignment = stepper.frontend.known_alignment(m.t.arrival, h.signatures[1], 0)
+    assert alignment is not None
+    readings, plain = stepper._weigh_known(h, m, 1, 0, alignment, False, True)
+    assert plain is kept
+    if not kept and not readings:
+        assert stepper.pruned["topology"] == 1
+        assert "along known edge 0-1" in stepper.last_contradiction
