@@ -8,6 +8,8 @@ median edge s = 200 m, b = 0.5 m (k = 1.875e-5 m).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -392,3 +394,35 @@ def test_the_pc_method_with_trimmed_ends_recovers_the_systematic_error_under_sto
     assert trimmed.E_b == pytest.approx(1.05, abs=0.03)
     plain, kept_plain = _fit_dropping(trips, b)
     assert kept_plain < 10 and abs(plain.E_b - 1.05) > 0.03
+
+
+def test_a_stretch_in_which_the_wheels_did_not_turn_is_no_heading_row(monkeypatch) -> None:
+    """A round trip's piece left empty (a cut at a trimmed end) has zero variance; it is
+    left out, so the estimate is the one without it and no weight is infinite."""
+    import importlib
+    import warnings
+
+    pm = importlib.import_module("hsslam.calibrate.pc_method")  # (the package exports the function)
+
+    trips = _trips()
+    plain = pc_method(trips, B)
+    real = pm.heading_pieces
+
+    def with_an_empty_row(*args, **kwargs):
+        p = real(*args, **kwargs)
+        z = np.zeros(1)
+        return dataclasses.replace(
+            p,
+            sum_r=np.concatenate([p.sum_r, z]),
+            sum_l=np.concatenate([p.sum_l, z]),
+            abs_r=np.concatenate([p.abs_r, z]),
+            abs_l=np.concatenate([p.abs_l, z]),
+            target=np.concatenate([p.target, z]),
+        )
+
+    monkeypatch.setattr(pm, "heading_pieces", with_an_empty_row)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        padded = pc_method(trips, B)
+    assert padded.E_d == pytest.approx(plain.E_d, rel=1e-12)
+    assert padded.E_b == pytest.approx(plain.E_b, rel=1e-12)

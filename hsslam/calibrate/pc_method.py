@@ -161,7 +161,11 @@ class _Rows:
 
     @classmethod
     def stack(cls, pieces: list[HeadingPieces]) -> _Rows:
-        return cls(
+        """The rows of every round trip, without those in which the wheels did not turn: a
+        stretch left empty (a cut at the trimmed end of a short round trip, as on a false
+        branch's few-metre dead end with the stops' margin) says nothing of the heading, and
+        its zero variance made every weight infinite."""
+        rows = cls(
             sum_r=np.concatenate([p.sum_r for p in pieces]),
             sum_l=np.concatenate([p.sum_l for p in pieces]),
             abs_r=np.concatenate([p.abs_r for p in pieces]),
@@ -169,6 +173,10 @@ class _Rows:
             target=np.concatenate([p.target for p in pieces]),
             trip=np.concatenate([np.full(len(p.target), i) for i, p in enumerate(pieces)]),
         )
+        moved = rows.abs_r + rows.abs_l > 0.0
+        if moved.all():
+            return rows
+        return cls(*(getattr(rows, f)[moved] for f in cls.__dataclass_fields__))
 
 
 def _u(E_d: float, E_b: float, scale: float) -> tuple[float, float]:
