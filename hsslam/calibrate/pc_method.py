@@ -195,7 +195,12 @@ def _linear_start(rows: _Rows, b: float, scale: float, ratio: float) -> tuple[fl
     v = _variance(rows, 1.0, 1.0, b, ratio)
     w = 1.0 / np.sqrt(v)
     a = np.stack([rows.sum_r / b, -rows.sum_l / b], axis=1) * w[:, None]
-    (u_r, u_l), *_ = np.linalg.lstsq(a, rows.target * w, rcond=None)
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(rows.target))):
+        raise CalibrationError("pc_method: the heading rows are not finite")
+    try:
+        (u_r, u_l), *_ = np.linalg.lstsq(a, rows.target * w, rcond=None)
+    except np.linalg.LinAlgError as exc:
+        raise CalibrationError(f"pc_method: the heading rows have no solution ({exc})") from exc
     if not (u_r > 0 and u_l > 0):
         raise CalibrationError(
             f"pc_method: the heading data give no positive wheel factors (u_R={u_r:.3g}, "
