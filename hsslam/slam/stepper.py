@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -117,7 +118,7 @@ class HypothesisStepper:
         self.odometry: OdometryModel | None = None
         #: The edge prior's log density of a drive's odometry from the current departure
         #: (the facade sets it each move), or None.
-        self.edge_density = None
+        self.edge_density: Callable[[np.ndarray, np.ndarray], float | None] | None = None
         #: Why the latest contradicted hypothesis was dropped (for the tracker's error).
         self.last_contradiction = ""
         #: Hypotheses a forced closure replaced, as they were before the move; the tracker
