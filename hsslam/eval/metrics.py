@@ -237,17 +237,8 @@ def map_equals_gvg(
     ``phantoms``: the phantom places (by id) that ``corr`` may name; ``edge_passed``: for
     each map edge ``(a, b)``, the meet nodes driven through undetected from ``a`` to ``b``
     on the traversal that created it (default: none)."""
-    phantoms = phantoms or {}
-    if not all_closed:
-        return False
-    real = [p for p in corr.values() if p >= 0]
-    fake = [p for p in corr.values() if p < 0]
-    if len(real) != len(gvg) or set(real) != set(gvg.node_ids) or len(set(fake)) != len(fake):
-        return False
-    steps = expand_map_edges(map_edges, corr, edge_passed)
-    contracted = contract_phantoms(steps, {p: phantoms[p] for p in fake if p in phantoms})
-    truth = Counter(tuple(sorted((e.u, e.v))) for e in gvg.edges)
-    return contracted == truth
+    truth = Counter(_step(e.u, e.v) for e in gvg.edges)
+    return _map_equals(map_edges, corr, all_closed, set(gvg.node_ids), truth, phantoms, edge_passed)
 
 
 def map_equals_observed(
@@ -264,20 +255,33 @@ def map_equals_observed(
     docstring's second rule): ``paths`` are the true paths of its traversals, each the
     places from its start to its stop with the meet nodes driven through undetected between
     them; ``corr``, ``phantoms`` and ``edge_passed`` as for :func:`map_equals_gvg`."""
-    phantoms = phantoms or {}
+    stops = {p for path in paths for p in (path[0], path[-1]) if p >= 0}
+    driven = driven_edges(paths, phantoms)
+    truth = Counter(pair for e in gvg.edges if (pair := _step(e.u, e.v)) in driven)
+    return _map_equals(map_edges, corr, all_closed, stops, truth, phantoms, edge_passed)
+
+
+def _map_equals(
+    map_edges: list[tuple[int, int]],
+    corr: dict[int, int],
+    all_closed: bool,
+    places: set[int],
+    truth: Counter[tuple[int, int]],
+    phantoms: Mapping[int, Phantom] | None,
+    edge_passed: Sequence[tuple[int, ...]] | None,
+) -> bool:
+    """The map rules' one comparison: every map node closed, the map nodes of GVG nodes a
+    bijection onto ``places``, no phantom mapped twice, and the map edges' steps (expanded
+    through ``edge_passed``, phantoms contracted) the multiset ``truth``."""
     if not all_closed:
         return False
-    stops = {p for path in paths for p in (path[0], path[-1])} if paths else set()
     real = [p for p in corr.values() if p >= 0]
     fake = [p for p in corr.values() if p < 0]
-    if len(set(real)) != len(real) or set(real) != {p for p in stops if p >= 0}:
+    if len(set(real)) != len(real) or set(real) != places or len(set(fake)) != len(fake):
         return False
-    if len(set(fake)) != len(fake):
-        return False
-    driven = driven_edges(paths, phantoms)
+    phantoms = phantoms or {}
     steps = expand_map_edges(map_edges, corr, edge_passed)
     contracted = contract_phantoms(steps, {p: phantoms[p] for p in fake if p in phantoms})
-    truth = Counter(pair for e in gvg.edges if (pair := _step(e.u, e.v)) in driven)
     return contracted == truth
 
 

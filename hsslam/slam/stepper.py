@@ -539,16 +539,26 @@ class HypothesisStepper:
             return out
         if z is not None and z < -self._length_gate:
             return []  # shorter than the path: the robot did not get that far
-        alignment = self.frontend.known_alignment(t.arrival, h.signatures[far], far_entry)
-        if alignment is None or far == visit.node:
+        fits = None if far == visit.node else self._known_beyond(h, m, far, far_entry)
+        if fits is None:
             return []
-        gate = self._known_gate(h, m, far, alignment)
-        if gate.p_value <= self.config.association.gamma_o:
-            return []
+        alignment, gate = fits
         child = h.fork()
         child.score += self._known_score(h, m, far, alignment, gate)
         self._move_known(child, m, far, alignment)
         return [child]
+
+    def _known_beyond(
+        self, h: MapHypothesis, m: _Move, far: int, far_entry: int
+    ) -> tuple[Alignment, GateResult] | None:
+        """The arrival as a known move to ``far`` entered through ``far_entry`` (a node a
+        missed node's reading puts the robot at): its alignment and odometry gate, or None
+        when it does not align or the gate rejects it."""
+        alignment = self.frontend.known_alignment(m.t.arrival, h.signatures[far], far_entry)
+        if alignment is None:
+            return None
+        gate = self._known_gate(h, m, far, alignment)
+        return None if gate.p_value <= self.config.association.gamma_o else (alignment, gate)
 
     def _found_inside(
         self, h: MapHypothesis, m: _Move, node: int, entry: int
@@ -756,15 +766,14 @@ class HypothesisStepper:
                         continue
                     far, far_entry = beyond
                     rest = length - h.belief.neighbour_link(node, way).length
-                    if rest <= 0.0 or not self._passes_by(h, m, node, entry, rest):
+                    if rest <= 0.0:
                         continue
-                    alignment = self.frontend.known_alignment(
-                        t.arrival, h.signatures[far], far_entry
-                    )
-                    if alignment is None:
+                    # The cheap tests first: the arrival at far, then the drive's prefix.
+                    beyond_fits = self._known_beyond(h, m, far, far_entry)
+                    if beyond_fits is None or not self._passes_by(h, m, node, entry, rest):
                         continue
-                    gate = self._known_gate(h, m, far, alignment)
-                    if gate.p_value <= cfg.gamma_o or self.association.known_scan_fails(
+                    alignment, gate = beyond_fits
+                    if self.association.known_scan_fails(
                         t.arrival, h.signatures[far], alignment.heading
                     ):
                         continue
