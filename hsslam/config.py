@@ -87,12 +87,17 @@ class ExplorationConfig(_Section):
         How many of the likeliest live hypotheses after the best the separating moves drive
         against (the nearest place where the best disagrees with any of them): 1, the
         runner-up only (the default).
+    separation_target
+        Which rivals: ``runner_up`` (the likeliest after the best, the default) or
+        ``oldest`` (those that departed from the best earliest: the rivals of older
+        decisions, which the bound crowds out first; :mod:`hsslam.slam.separation`).
     """
 
     strategy: Strategy = Strategy.RNNA
     separating_moves: bool = True
     # [1, 1000]: the live hypotheses are at most max_hypotheses (and the reserve).
     separation_rivals: int = Field(1, ge=1, le=1000)
+    separation_target: Literal["runner_up", "oldest"] = "runner_up"
 
 
 class AssociationConfig(_Section):

@@ -6,11 +6,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.explore import MapBelief, make_strategy
+from hsslam.records import Arrival
 from hsslam.slam import MapHypothesis, Visit, genus
 from hsslam.slam.separation import Separation, disagreements
 
@@ -168,3 +170,40 @@ def test_separation_against_more_rivals_takes_the_nearest_disagreement_of_any():
     assert one.plan == [(2, 1), (3, 1)]
     assert two.next_slot([best, runner_up, third]) == 0  # towards 0
     assert two.plan == [(0, 1)]
+
+
+def test_separation_against_the_oldest_departure_drives_where_that_rival_disagrees():
+    """The chain of the test above, with arrival records: the runner-up departed from the
+    best at its third arrival, the third hypothesis at its first (an older decision). Against
+    the oldest departure the plan heads for node 0, where the third disagrees, though the
+    runner-up is likelier; against the runner-up, for node 3."""
+
+    def chain(ends: tuple[bool, bool]) -> MapBelief:
+        b = MapBelief()
+        for _ in range(4):
+            b.add_node([-1.0, 1.0], "meet")
+        b.link(0, 0, 1, 0, 10.0)
+        b.link(1, 1, 2, 0, 10.0)
+        b.link(2, 1, 3, 0, 10.0)
+        for node, explored in zip((0, 3), ends, strict=True):
+            if explored:
+                b.link(node, 1, b.add_node([0.0], "boundary"), 0, 10.0)
+        return b
+
+    visits = [(0, (0, 1)), (1, (0, 1)), (2, (0, 1)), (3, (0, 1)), (2, (0, 1)), (1, (0, 1))]
+    shared = [Arrival(k, False, "new", k) for k in range(4)]
+    best = _hypothesis(chain((True, True)), visits)
+    runner_up = _hypothesis(chain((True, False)), visits)
+    third = _hypothesis(chain((False, True)), visits)
+    best.arrivals = list(shared)
+    runner_up.arrivals = [*shared[:2], *(Arrival(k, False, "match", 0) for k in (2, 3))]
+    third.arrivals = [shared[0], *(Arrival(k, False, "match", 0) for k in (1, 2, 3))]
+    alive = [best, runner_up, third]
+    oldest = Separation(True, target="oldest")
+    assert oldest.next_slot(alive) == 0 and oldest.plan == [(0, 1)]
+    assert Separation(True).next_slot(alive) == 1  # the runner-up's: towards 2, then 3
+    # Two that departed alike: the likelier of them.
+    third.arrivals = [*shared[:2], *(Arrival(k, False, "match", 0) for k in (2, 3))]
+    assert Separation(True, target="oldest").next_slot(alive) == 1
+    with pytest.raises(ValueError, match="runner_up or oldest"):
+        Separation(True, target="newest")

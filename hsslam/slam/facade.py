@@ -126,6 +126,7 @@ class HSSLAM:
         self.separation = Separation(
             config.exploration.separating_moves and config.association.multi_hypothesis,
             rivals=config.exploration.separation_rivals,
+            target=config.exploration.separation_target,
         )
         self.observers: list[Observer] = []
         self.travel_m = 0.0

@@ -20,12 +20,22 @@ for the PC-method are left alone.
 With ``exploration.separation_rivals`` above 1 the target is the nearest disagreement of the
 best with any of that many likeliest rivals (measured on warehouse032 at u = 0.2 with 15: 6
 of 10 maps right, as the runner-up alone, other seeds, and some 15 % more driving).
+
+With ``exploration.separation_target: oldest`` the rivals are not the likeliest but those
+that departed from the best earliest (the fewest arrivals shared, :func:`~hsslam.slam.tracker.
+divergence`; ties by rank). Why: where every crossing looks alike the bound fills with
+variants of the latest decisions, which the robot, exploring on next to them, tests anyway,
+while a rival of an older decision is tested only where the robot no longer goes and is
+crowded out by the bound before the evidence turns (warehouse032, u = 0.2, sweep seed
+indices 5 and 8: the truth, departed at arrivals 402 and 239, dropped by the bound behind
+16 hypotheses that departed at 490 or later).
 """
 
 from __future__ import annotations
 
 from hsslam.associate.records import NO_SLOT
 from hsslam.slam.hypothesis import MapHypothesis
+from hsslam.slam.tracker import divergence
 
 
 def disagreements(a: MapHypothesis, b: MapHypothesis) -> list[tuple[int, int]]:
@@ -47,11 +57,15 @@ def disagreements(a: MapHypothesis, b: MapHypothesis) -> list[tuple[int, int]]:
 
 class Separation:
     """Plans the moves to the nearest disagreement of the best and the runner-up (or, with
-    ``rivals`` > 1, any of that many likeliest after the best)."""
+    ``rivals`` > 1, any of that many likeliest after the best; with ``target="oldest"``,
+    that many that departed from the best earliest)."""
 
-    def __init__(self, enabled: bool, rivals: int = 1) -> None:
+    def __init__(self, enabled: bool, rivals: int = 1, target: str = "runner_up") -> None:
+        if target not in ("runner_up", "oldest"):
+            raise ValueError(f"separation target must be runner_up or oldest, got {target!r}")
         self.enabled = enabled
         self.rivals = int(rivals)
+        self.target = target
         self.plan: list[tuple[int, int]] = []
         self.moves = 0
 
@@ -67,11 +81,19 @@ class Separation:
             self.plan = []
             return None
         if not self.plan or self.plan[0][0] != here:
-            self.plan = self._plan(best, alive[1 : 1 + self.rivals])
+            self.plan = self._plan(best, self._rivals(alive))
         if not self.plan:
             return None
         self.moves += 1
         return self.plan.pop(0)[1]
+
+    def _rivals(self, alive: list[MapHypothesis]) -> list[MapHypothesis]:
+        """The hypotheses after the best to drive against (see the class docstring)."""
+        if self.target == "runner_up":
+            return alive[1 : 1 + self.rivals]
+        best = alive[0]
+        order = sorted(range(1, len(alive)), key=lambda k: (divergence(alive[k], best), k))
+        return [alive[k] for k in order[: self.rivals]]
 
     @staticmethod
     def _plan(best: MapHypothesis, others: list[MapHypothesis]) -> list[tuple[int, int]]:
