@@ -566,6 +566,37 @@ def test_a_stop_metres_off_the_meet_point_passes_with_the_stop_prior():
     np.testing.assert_allclose(wide.offset[:2], pose[:2], atol=0.05)
 
 
+def test_stops_apart_at_a_plus_pass_when_what_one_stop_could_not_see_is_left_out():
+    """The + crossing of the test above, two stops 2.1 m apart (1.5 m per axis): each sees
+    down the arms past corners the other sees from the other side, so compared as if the
+    sensors stood together (co-located beams for free space, every return against the
+    stored surfaces) the same place fails. With ``visibility`` the returns behind the stored
+    ones are left out (unless the arrival saw them through a stored surface) and free space
+    is tested along each sensor's own rays: it passes at the true offset. Different geometry
+    still fails (a T against the plus, its closed and its merged variant, both ways), with
+    the stops apart or together."""
+    wide = math.hypot(0.25, math.sqrt(2) * 1.5)
+    rng = np.random.default_rng(12)
+    # (At the second stop the co-located test passes too; the third is close to the node.)
+    stops = (np.array([1.5, -1.5, 0.3]), np.array([-1.5, -1.5, 2.0]), np.array([0.5, 1.0, 1.0]))
+    for k, pose in enumerate(stops):
+        stored = stored_scan(WORLDS["plus"], rng)
+        scan = cast(WORLDS["plus"], pose, rng, 0.05)
+        together = scan_test(scan, pose[2], stored, 0.05, sigma_offset=wide)
+        apart = scan_test(scan, pose[2], stored, 0.05, sigma_offset=wide, visibility=True)
+        if k == 0:
+            assert together.p_value < 1e-6
+        assert apart.p_value > 0.5
+        np.testing.assert_allclose(apart.offset[:2], pose[:2], atol=0.05)
+    others = ("plus", "T_closed", "T_merged")
+    for pose in (stops[0], np.array([0.05, -0.05, 1.0])):
+        for here, there in [pair for o in others for pair in (("T", o), (o, "T"))]:
+            stored = stored_scan(WORLDS[here], rng)
+            scan = cast(WORLDS[there], pose, rng, 0.05)
+            got = scan_test(scan, pose[2], stored, 0.05, sigma_offset=wide, visibility=True)
+            assert got.p_value < 1e-9, (here, there, pose, got)
+
+
 # ------------------------------------------------------------------------------ mlda
 
 

@@ -163,6 +163,7 @@ def mlda(
     sigma_offset: float = SCAN_SIGMA_OFFSET,
     sigma_heading: float = 0.05,
     scan_outliers: float = 0.0,
+    scan_visibility: bool = False,
     use_scan: bool = True,
     log_new_place: float | None = None,
     far_scan_tests: int = 0,
@@ -196,6 +197,9 @@ def mlda(
     scan_outliers
         Expected share of the scan test's residuals spoilt by clutter (see
         :func:`~hsslam.associate.scan.scan_test`).
+    scan_visibility
+        Leave out the arrival returns the stored sensor could not have seen (stops metres
+        apart, :func:`~hsslam.associate.scan.scan_test`'s ``visibility``).
     use_scan
         Run the scan layer (off: every odometry survivor passes it, ``p_scan`` NaN).
     log_new_place
@@ -241,6 +245,7 @@ def mlda(
             sigma_offset=sigma_offset,
             sigma_heading=sigma_heading,
             outliers=scan_outliers,
+            visibility=scan_visibility,
         )
         if scan_cache is not None:
             scan_cache.put(obs.scan, key, p)

@@ -27,6 +27,20 @@ mostly at grazing incidence, where a small offset changes the range by metres). 
 with the off-surface excess, this is what separates a T from a plus, or from a node whose
 street is closed off.
 
+Stops apart (``visibility``; the SLAM asks for it when the robot's stated stop precision
+``association.stop_sigma`` is above 0). Two stops metres apart see past different corners:
+an arrival return where the stored sensor's ray on its bearing ended earlier (behind the
+stored return there, by :data:`REACH_MARGIN` and three range sigmas) is a surface the stored
+stop could not see, no evidence either way, and is left out, unless the arrival's own ray
+to it crossed the stored surface (it saw through a wall the stored scan saw: a conflict).
+Free space is then tested along each sensor's own rays: each scan's surface is the polyline
+of its consecutive returns (:func:`_segments`), and a ray of the other scan that crosses it
+clearly before its own return (or, with none, before ``FREE_REACH max_range``), as its two
+neighbours' rays do, misfits by the free distance beyond the crossing. With the sensors
+together this is the co-located test above; at a crossing of the varied world with stops
+6.9 m apart (stop jitter 2 m) the co-located test failed a true revisit at p = 1e-144, this one
+passes it at p = 1.
+
 Start. Gauss-Newton from the hypothesised heading finds the nearest local minimum, and with
 nearest-point association that need not be the right one: in a crossing of long aisles a
 heading error of 0.04 rad, well inside the prior, moves a return 30 m out by more than a metre,
@@ -320,6 +334,135 @@ def _blocked(
     return inside & hit[idx] & hit[lo] & hit[hi], ranges[idx]
 
 
+def _colocated_conflicts(
+    scan: Scan, ranges: np.ndarray, hit: np.ndarray, angles: np.ndarray
+) -> np.ndarray:
+    """Free-space misfits (metres) of the other scan's no-return beams at ``angles`` (in
+    ``scan``'s frame), the sensors together: where ``scan`` has a clear return on the beam
+    and both neighbours. Returns in the last ``1 - FREE_REACH`` of the range are mostly
+    grazing ones, whose range a small offset changes by metres: only a clear return
+    conflicts with free space."""
+    blocked, r = _blocked(
+        ranges, hit, scan.angle_min, scan.angle_increment, _full_turn(scan), angles
+    )
+    return FREE_REACH * scan.max_range - r[blocked]
+
+
+def _apart(
+    w: np.ndarray,
+    d: np.ndarray,
+    th: float,
+    stored: _Stored,
+    sig_scan: Scan,
+    obs_scan: Scan,
+    orr: np.ndarray,
+    o_hit: np.ndarray,
+    sigma_range: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """For stops apart (module docstring, "Stops apart"): of the arrival returns ``w`` (node
+    frame axes, the arrival sensor at ``d[:2]`` with heading ``th``), those kept, and the
+    free-space misfits of both scans."""
+    c, s = math.cos(th), math.sin(th)
+    rot = np.array([[c, s], [-s, c]])
+    # Each scan's surface in the other's sensor frame (the stored sensor at the origin).
+    s_seg = _segments(stored.q, sig_scan.angle_increment)
+    o_seg = _segments(w @ rot.T, obs_scan.angle_increment)
+    to_obs = (s_seg[0] - d[:2]) @ rot.T, (s_seg[1] - d[:2]) @ rot.T
+    to_stored = o_seg[0] @ rot + d[:2], o_seg[1] @ rot + d[:2]
+    free_s, _ = _free_conflicts(sig_scan, stored.ranges, stored.hit, to_stored, sigma_range)
+    free_o, through = _free_conflicts(obs_scan, orr, o_hit, to_obs, sigma_range)
+    # A return the stored sensor could not have seen says nothing, unless the arrival saw it
+    # through a surface the stored scan saw.
+    seen = _seen_from_stored(w + d[:2], stored, sig_scan, sigma_range) | through[o_hit]
+    if np.count_nonzero(seen) >= MIN_BEAMS:  # (else the test without the mask)
+        w = w[seen]
+    return w, np.concatenate([free_s, free_o])
+
+
+def _free_conflicts(
+    scan: Scan,
+    ranges: np.ndarray,
+    hit: np.ndarray,
+    segments: tuple[np.ndarray, np.ndarray],
+    sigma_range: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Free-space misfits (metres) of the other scan's surface ``segments`` (ends ``(a, b)``
+    in ``scan``'s sensor frame, :func:`_segments`), and which beams' rays cross it, for
+    sensors apart: a beam of ``scan``
+    (clipped ``ranges``) saw free space up to its return, or up to :data:`FREE_REACH` of the
+    range where it has none; where its ray crosses the other surface clearly before that
+    (by :data:`REACH_MARGIN` and three range sigmas, over the sine of the incidence, so that
+    a ray grazing its own wall's noisy twin does not count), as the rays of both neighbouring
+    beams do (so not at the edge of an opening), it misfits by the free distance beyond the
+    crossing. With the sensors together, and no-return beams only, it is the test of
+    co-located beams (a clear return of the other scan on the beam and its neighbours)."""
+    m = hit.size
+    a, b = segments
+    if m < 3 or a.shape[0] == 0:
+        return np.zeros(0), np.zeros(m, dtype=bool)
+    angles = _beam_angles(scan)
+    u = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    free = np.where(hit, ranges, FREE_REACH * scan.max_range)
+    # o + t u = a + s v with o = 0, v = b - a: t = (a x v) / (u x v), s = (a x u) / (u x v).
+    v = b - a
+    length = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
+    den = u[:, :1] * v[None, :, 1] - u[:, 1:] * v[None, :, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tt = (a[None, :, 0] * v[None, :, 1] - a[None, :, 1] * v[None, :, 0]) / den
+        ss = (a[None, :, 0] * u[:, 1:] - a[None, :, 1] * u[:, :1]) / den
+        sine = np.maximum(np.abs(den) / length[None, :], 0.1)
+    margin = np.where(hit, (REACH_MARGIN + 3.0 * sigma_range), 0.0)[:, None] / sine
+    cross = (np.abs(den) > 1e-12) & (ss >= 0.0) & (ss <= 1.0) & (tt > 0.0)
+    cross &= tt < free[:, None] - margin
+    t = np.where(cross, tt, np.inf).min(axis=1)
+    if _full_turn(scan):
+        lo, hi = np.roll(t, 1), np.roll(t, -1)
+    else:
+        lo = np.concatenate([[np.inf], t[:-1]])
+        hi = np.concatenate([t[1:], [np.inf]])
+    solid = np.isfinite(lo) & np.isfinite(t) & np.isfinite(hi)
+    return free[solid] - t[solid], np.isfinite(t)
+
+
+#: Consecutive returns farther apart than this many beam spacings at their range are not one
+#: surface (a depth jump at an occluding corner).
+SEGMENT_SPACINGS = 8.0
+
+
+def _segments(points: np.ndarray, increment: float) -> tuple[np.ndarray, np.ndarray]:
+    """The surface between consecutive returns ``points`` (beam order, their sensor frame),
+    as segment ends ``(a, b)``: pairs closer than :data:`SEGMENT_SPACINGS` beam spacings at
+    the farther one's range plus :data:`REACH_MARGIN` (wrapping round: a full turn's last and
+    first returns are neighbours too)."""
+    if points.shape[0] < 2:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    nxt = np.roll(points, -1, axis=0)
+    gap = np.linalg.norm(nxt - points, axis=1)
+    far = np.maximum(np.linalg.norm(points, axis=1), np.linalg.norm(nxt, axis=1))
+    keep = gap < SEGMENT_SPACINGS * far * increment + REACH_MARGIN
+    return points[keep], nxt[keep]
+
+
+def _seen_from_stored(
+    points: np.ndarray, stored: _Stored, sig_scan: Scan, sigma_range: float
+) -> np.ndarray:
+    """Which ``points`` (node frame, the stored sensor at the origin) the stored sensor could
+    have seen: not behind the stored returns on their bearing (the farthest of the nearest
+    beam and its two neighbours, so that a depth jump between beams hides nothing, plus
+    :data:`REACH_MARGIN` and three range sigmas)."""
+    m = stored.ranges.size
+    bearing = np.arctan2(points[:, 1], points[:, 0])
+    idx = np.rint(np.mod(bearing - sig_scan.angle_min, TWO_PI) / sig_scan.angle_increment)
+    idx = idx.astype(np.intp)
+    if stored.full:
+        near = np.stack([(idx - 1) % m, idx % m, (idx + 1) % m])
+    else:
+        near = np.clip(np.stack([idx - 1, idx, idx + 1]), 0, m - 1)
+    # A beam with no return saw free space to its end: nothing there is hidden.
+    reach = np.where(stored.hit[near], stored.ranges[near], np.inf).max(axis=0)
+    return np.hypot(points[:, 0], points[:, 1]) <= reach + REACH_MARGIN + 3.0 * sigma_range
+
+
 def heading_start(
     obs_ranges: np.ndarray,
     obs_angles: np.ndarray,
@@ -413,6 +556,7 @@ def scan_test(
     iterations: int = 6,
     heading_search: bool = True,
     accept: float | None = None,
+    visibility: bool = False,
 ) -> ScanTest:
     """Compare an arrival scan with a node's stored scan under a hypothesised heading.
 
@@ -449,6 +593,9 @@ def scan_test(
         that round's): for a caller that only asks whether the scan fails, a test already
         passing at a round is not refitted (the fit would only lower the statistic).
         ``None``: every round.
+    visibility
+        Leave out the arrival returns that the stored sensor could not have seen: behind
+        the stored return on their bearing from it (see the module docstring, "Stops apart").
 
     Returns
     -------
@@ -479,6 +626,8 @@ def scan_test(
         th = heading + d[2]
         c, s = math.cos(th), math.sin(th)
         w = p_robot @ np.array([[c, s], [-s, c]])  # rotated into the node frame
+        if visibility:
+            w, free_apart = _apart(w, d, th, stored, sig_scan, obs_scan, orr, o_hit, sigma_range)
         dist, nearest = tree.query(w + d[:2])
         n = surf.normals[nearest]
         rel = w + d[:2] - surf.anchors[nearest]
@@ -492,20 +641,15 @@ def scan_test(
         sig = np.sqrt(sigma_range**2 * (np.sum(n * u, 1) ** 2 + line_var) + floor2)
         jac = np.stack([n[:, 0], n[:, 1], n[:, 0] * -w[:, 1] + n[:, 1] * w[:, 0]], axis=1)
         # Free space: no return on one side, a clear return on the other.
-        blk_s, r_s = _blocked(
-            sr, s_hit, sig_scan.angle_min, sig_scan.angle_increment, s_full, o_miss_angles + th
-        )
-        blk_o, r_o = _blocked(
-            orr, o_hit, obs_scan.angle_min, obs_scan.angle_increment, o_full, s_miss_angles - th
-        )
-        # Returns in the last FREE_MARGIN of the range are mostly grazing ones, whose range a
-        # small offset changes by metres: only a clear return conflicts with free space.
-        free = np.concatenate(
-            [
-                FREE_REACH * sig_scan.max_range - r_s[blk_s],
-                FREE_REACH * obs_scan.max_range - r_o[blk_o],
-            ]
-        )
+        if visibility:
+            free = free_apart
+        else:
+            free = np.concatenate(
+                [
+                    _colocated_conflicts(sig_scan, sr, s_hit, o_miss_angles + th),
+                    _colocated_conflicts(obs_scan, orr, o_hit, s_miss_angles - th),
+                ]
+            )
         free = free[free > 0.0]
         z = np.concatenate([e / sig, free / sigma_free])
         jac = np.vstack([jac / sig[:, None], np.zeros((free.size, 3))])
@@ -563,7 +707,11 @@ def scan_descriptor(scan: Scan) -> np.ndarray | None:
 
 
 def scan_probability(
-    obs_scan: Scan, heading: float, sig_scan: Scan, sigma_range: float, **kwargs: float | None
+    obs_scan: Scan,
+    heading: float,
+    sig_scan: Scan,
+    sigma_range: float,
+    **kwargs: float | bool | None,
 ) -> float:
     """The p-value of :func:`scan_test` (same arguments): a probability in [0, 1]."""
     return scan_test(obs_scan, heading, sig_scan, sigma_range, **kwargs).p_value

@@ -125,6 +125,9 @@ class Association:
         #: The scan test's offset prior: a cell-sized stop error, and two stops' error
         #: (``association.stop_sigma``) apart.
         self.sigma_offset = math.hypot(SCAN_SIGMA_OFFSET, math.sqrt(2.0) * self.cfg.stop_sigma)
+        #: Stops apart see past different corners: the scan test then leaves out what the
+        #: stored stop could not have seen (``scan_test``'s ``visibility``).
+        self.scan_visibility = self.cfg.stop_sigma > 0.0
         #: The scan test's outlier share for the robot's stated clutter
         #: (``association.scan_clutter``).
         self.scan_outliers = clutter_outliers(self.cfg.scan_clutter)
@@ -183,6 +186,7 @@ class Association:
             sigma_range=self.range_sigma,
             sigma_offset=self.sigma_offset,
             scan_outliers=self.scan_outliers,
+            scan_visibility=self.scan_visibility,
             gamma_o=cfg.gamma_o,
             gamma_s=cfg.gamma_s,
             use_scan=cfg.scan_test,
@@ -558,6 +562,7 @@ class Association:
                 self.range_sigma,
                 sigma_offset=self.sigma_offset,
                 outliers=self.scan_outliers,
+                visibility=self.scan_visibility,
                 accept=accept,
             )
             early = accept is not None and p > accept
