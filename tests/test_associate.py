@@ -31,7 +31,7 @@ from hsslam.associate import (
     scan_test,
 )
 from hsslam.associate.records import wrap
-from hsslam.associate.scan import clutter_outliers, scan_descriptor
+from hsslam.associate.scan import _free_conflicts, clutter_outliers, scan_descriptor
 from hsslam.backend import PoseGraph, PoseGraphConfig
 from hsslam.robot.faults import apply_clutter
 from hsslam.robot.records import Observation, Scan
@@ -595,6 +595,65 @@ def test_stops_apart_at_a_plus_pass_when_what_one_stop_could_not_see_is_left_out
             scan = cast(WORLDS[there], pose, rng, 0.05)
             got = scan_test(scan, pose[2], stored, 0.05, sigma_offset=wide, visibility=True)
             assert got.p_value < 1e-9, (here, there, pose, got)
+
+
+def _crossings_by_brute_force(scan, ranges, hit, a, b, sigma):
+    """Every beam against every segment (the reference for ``_free_conflicts``)."""
+    from hsslam.associate.scan import FREE_REACH, REACH_MARGIN
+
+    m = ranges.size
+    angles = scan.angle_min + scan.angle_increment * np.arange(m)
+    free = np.where(hit, ranges, FREE_REACH * scan.max_range)
+    t = np.full(m, np.inf)
+    for i in range(m):
+        u = np.array([math.cos(angles[i]), math.sin(angles[i])])
+        for p, q in zip(a, b, strict=True):
+            v = q - p
+            den = u[0] * v[1] - u[1] * v[0]
+            if abs(den) <= 1e-12:
+                continue
+            tt = (p[0] * v[1] - p[1] * v[0]) / den
+            ss = (p[0] * u[1] - p[1] * u[0]) / den
+            sine = max(abs(den) / max(math.hypot(*v), 1e-12), 0.1)
+            margin = (REACH_MARGIN + 3 * sigma) / sine if hit[i] else 0.0
+            if 0 <= ss <= 1 and 0 < tt < free[i] - margin:
+                t[i] = min(t[i], tt)
+    return t
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    segments=st.integers(1, 40),
+    full=st.booleans(),
+)
+def test_free_space_crossings_match_every_beam_against_every_segment(seed, segments, full):
+    """The beams a segment's angular span admits are the only ones that can cross it: the
+    binned search finds every crossing that the brute-force double loop finds."""
+    rng = np.random.default_rng(seed)
+    m = 90
+    inc = (2 * math.pi / m) if full else (math.pi / m)
+    ranges = rng.uniform(0.5, 30.0, m)
+    hit = rng.random(m) < 0.6
+    ranges[~hit] = 30.0
+    scan = Scan(
+        ranges=ranges,
+        angle_min=-math.pi / 2 if not full else -math.pi,
+        angle_increment=inc,
+        max_range=30.0,
+    )
+    centre = rng.uniform(-20, 20, (segments, 2))
+    half = rng.normal(0, 3.0, (segments, 2))
+    a, b = centre - half, centre + half
+    conflicts, through = _free_conflicts(scan, ranges, hit, (a, b), 0.05)
+    t = _crossings_by_brute_force(scan, ranges, hit, a, b, 0.05)
+    np.testing.assert_array_equal(through, np.isfinite(t))
+    lo, hi = np.roll(t, 1), np.roll(t, -1)
+    if not full:
+        lo[0], hi[-1] = np.inf, np.inf
+    solid = np.isfinite(lo) & np.isfinite(t) & np.isfinite(hi)
+    free = np.where(hit, ranges, 0.8 * 30.0)
+    np.testing.assert_allclose(conflicts, free[solid] - t[solid], rtol=1e-12)
 
 
 # ------------------------------------------------------------------------------ mlda

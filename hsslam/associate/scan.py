@@ -401,21 +401,47 @@ def _free_conflicts(
     if m < 3 or a.shape[0] == 0:
         return np.zeros(0), np.zeros(m, dtype=bool)
     angles = _beam_angles(scan)
-    u = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     free = np.where(hit, ranges, FREE_REACH * scan.max_range)
-    # o + t u = a + s v with o = 0, v = b - a: t = (a x v) / (u x v), s = (a x u) / (u x v).
-    v = b - a
-    length = np.maximum(np.linalg.norm(v, axis=1), 1e-12)
-    den = u[:, :1] * v[None, :, 1] - u[:, 1:] * v[None, :, 0]
+    full = _full_turn(scan)
+    # Only the beams within a segment's angular span can cross it: pair each segment with
+    # those (one beam beyond either end, for rounding), not with every beam.
+    inc = scan.angle_increment
+    start = np.arctan2(a[:, 1], a[:, 0])
+    span = np.mod(np.arctan2(b[:, 1], b[:, 0]) - start + math.pi, TWO_PI) - math.pi
+    lowest = np.minimum(start, start + span)
+    if full:
+        first = np.floor(np.mod(lowest - scan.angle_min, TWO_PI) / inc) - 1
+    else:  # (beam 0 at angle_min; angles measured about the scan's middle, unwrapped)
+        middle = 0.5 * m * inc
+        rel = np.mod(lowest - scan.angle_min - middle + math.pi, TWO_PI) - math.pi + middle
+        first = np.floor(rel / inc) - 1
+    count = np.floor(np.abs(span) / inc).astype(np.intp) + 4
+    seg = np.repeat(np.arange(a.shape[0]), count)
+    beam = (
+        first.astype(np.intp)[seg]
+        + np.arange(seg.size)
+        - np.repeat(np.cumsum(count) - count, count)
+    )
+    if full:
+        beam %= m
+    else:
+        ok = (beam >= 0) & (beam < m)
+        seg, beam = seg[ok], beam[ok]
+    ux, uy = np.cos(angles[beam]), np.sin(angles[beam])
+    ax, ay = a[seg, 0], a[seg, 1]
+    vx, vy = b[seg, 0] - ax, b[seg, 1] - ay
+    # o + t u = a + s v with o = 0: t = (a x v) / (u x v), s = (a x u) / (u x v).
+    den = ux * vy - uy * vx
     with np.errstate(divide="ignore", invalid="ignore"):
-        tt = (a[None, :, 0] * v[None, :, 1] - a[None, :, 1] * v[None, :, 0]) / den
-        ss = (a[None, :, 0] * u[:, 1:] - a[None, :, 1] * u[:, :1]) / den
-        sine = np.maximum(np.abs(den) / length[None, :], 0.1)
-    margin = np.where(hit, (REACH_MARGIN + 3.0 * sigma_range), 0.0)[:, None] / sine
+        tt = (ax * vy - ay * vx) / den
+        ss = (ax * uy - ay * ux) / den
+        sine = np.maximum(np.abs(den) / np.maximum(np.hypot(vx, vy), 1e-12), 0.1)
+    margin = np.where(hit[beam], REACH_MARGIN + 3.0 * sigma_range, 0.0) / sine
     cross = (np.abs(den) > 1e-12) & (ss >= 0.0) & (ss <= 1.0) & (tt > 0.0)
-    cross &= tt < free[:, None] - margin
-    t = np.where(cross, tt, np.inf).min(axis=1)
-    if _full_turn(scan):
+    cross &= tt < free[beam] - margin
+    t = np.full(m, np.inf)
+    np.minimum.at(t, beam[cross], tt[cross])
+    if full:
         lo, hi = np.roll(t, 1), np.roll(t, -1)
     else:
         lo = np.concatenate([[np.inf], t[:-1]])
