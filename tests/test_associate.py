@@ -621,7 +621,7 @@ def _crossings_by_brute_force(scan, ranges, hit, a, b, sigma):
     return t
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
     segments=st.integers(1, 40),
@@ -636,12 +636,9 @@ def test_free_space_crossings_match_every_beam_against_every_segment(seed, segme
     ranges = rng.uniform(0.5, 30.0, m)
     hit = rng.random(m) < 0.6
     ranges[~hit] = 30.0
-    scan = Scan(
-        ranges=ranges,
-        angle_min=-math.pi / 2 if not full else -math.pi,
-        angle_increment=inc,
-        max_range=30.0,
-    )
+    # A full turn, or half a turn starting anywhere (segments then wrap past its ends).
+    start = -math.pi if full else rng.uniform(-math.pi, math.pi)
+    scan = Scan(ranges=ranges, angle_min=start, angle_increment=inc, max_range=30.0)
     centre = rng.uniform(-20, 20, (segments, 2))
     half = rng.normal(0, 3.0, (segments, 2))
     a, b = centre - half, centre + half

@@ -409,12 +409,7 @@ def _free_conflicts(
     start = np.arctan2(a[:, 1], a[:, 0])
     span = np.mod(np.arctan2(b[:, 1], b[:, 0]) - start + math.pi, TWO_PI) - math.pi
     lowest = np.minimum(start, start + span)
-    if full:
-        first = np.floor(np.mod(lowest - scan.angle_min, TWO_PI) / inc) - 1
-    else:  # (beam 0 at angle_min; angles measured about the scan's middle, unwrapped)
-        middle = 0.5 * m * inc
-        rel = np.mod(lowest - scan.angle_min - middle + math.pi, TWO_PI) - math.pi + middle
-        first = np.floor(rel / inc) - 1
+    first = np.floor(np.mod(lowest - scan.angle_min, TWO_PI) / inc) - 1
     count = np.floor(np.abs(span) / inc).astype(np.intp) + 4
     seg = np.repeat(np.arange(a.shape[0]), count)
     beam = (
@@ -422,10 +417,10 @@ def _free_conflicts(
         + np.arange(seg.size)
         - np.repeat(np.cumsum(count) - count, count)
     )
-    if full:
-        beam %= m
-    else:
-        ok = (beam >= 0) & (beam < m)
+    # Beams of a whole turn at this spacing (the scan's are the first m of them).
+    beam %= m if full else math.ceil(TWO_PI / inc - 1e-9)
+    if not full:
+        ok = beam < m
         seg, beam = seg[ok], beam[ok]
     ux, uy = np.cos(angles[beam]), np.sin(angles[beam])
     ax, ay = a[seg, 0], a[seg, 1]
