@@ -140,8 +140,11 @@ class AssociationConfig(_Section):
         simulator's ``--stop-jitter`` is the truth; this is the SLAM's belief. Measured
         (varied world, u = 0.2, seed 0): at a jitter of 0.5 m and 1 m, 63.7 % and 78 % of the
         associations right without it (E_b estimated 0.84 and 0.89 for a true 1.0), 100 %
-        and the map right with ``stop_sigma`` set to the jitter (E_b 1.008, 1.005). At 2 m
-        the scan test fails true revisits too (138 of 145 misses; not coped with).
+        and the map right with ``stop_sigma`` set to the jitter (E_b 1.008, 1.005). Above 0
+        the scan test also leaves out what the stored stop could not have seen and tests free
+        space along each sensor's own rays (:mod:`hsslam.associate.scan`, "Stops apart"):
+        at 2 m, where two stops at a crossing are often metres apart, the varied world maps
+        right on 10 of 10 sweep seeds with it and 0 of 7 without.
     scan_clutter
         The share of scan beams that moving obstacles may block (0: none, the paper's
         assumption), stated by the robot's owner as ``stop_sigma``: the scan test expects
