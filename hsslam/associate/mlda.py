@@ -40,7 +40,12 @@ from hsslam.associate.deterministic import alignments_per_candidate, misread_ali
 from hsslam.associate.novelty import FAR_D2
 from hsslam.associate.odometry import OdometryTest
 from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
-from hsslam.associate.scan import SCAN_SIGMA_OFFSET, scan_probability
+from hsslam.associate.scan import (
+    APART_ITERATIONS,
+    SCAN_ITERATIONS,
+    SCAN_SIGMA_OFFSET,
+    scan_probability,
+)
 from hsslam.robot.records import Observation, Scan
 
 
@@ -199,7 +204,8 @@ def mlda(
         :func:`~hsslam.associate.scan.scan_test`).
     scan_visibility
         Leave out the arrival returns the stored sensor could not have seen (stops metres
-        apart, :func:`~hsslam.associate.scan.scan_test`'s ``visibility``).
+        apart, :func:`~hsslam.associate.scan.scan_test`'s ``visibility``), and fit up to
+        :data:`~hsslam.associate.scan.APART_ITERATIONS` rounds.
     use_scan
         Run the scan layer (off: every odometry survivor passes it, ``p_scan`` NaN).
     log_new_place
@@ -246,6 +252,7 @@ def mlda(
             sigma_heading=sigma_heading,
             outliers=scan_outliers,
             visibility=scan_visibility,
+            iterations=APART_ITERATIONS if scan_visibility else SCAN_ITERATIONS,
         )
         if scan_cache is not None:
             scan_cache.put(obs.scan, key, p)

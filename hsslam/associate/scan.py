@@ -82,6 +82,13 @@ from hsslam.associate.records import TWO_PI, AssociationError
 from hsslam.backend.gate import chi2_sf
 from hsslam.robot.records import Scan
 
+#: Gauss-Newton rounds at most of the test for stops apart (``visibility``): from a start at
+#: the meet point a fit to an offset of metres needs more rounds than one to centimetres (at
+#: 2 m stop jitter and 10 % clutter, true revisits of the varied world failed 19 of 60 with 6
+#: rounds, 10 with 15, 5 with 30); a test that converges stops early all the same.
+APART_ITERATIONS = 30
+#: Gauss-Newton rounds at most of the test otherwise.
+SCAN_ITERATIONS = 6
 #: Default prior standard deviation (metres) of the offset between two stops at one place:
 #: about a cell of the map the GVG was extracted from.
 SCAN_SIGMA_OFFSET = 0.25
@@ -574,7 +581,7 @@ def scan_test(
     sigma_heading: float = 0.05,
     trim: float = SCAN_TRIM,
     outliers: float = 0.0,
-    iterations: int = 6,
+    iterations: int = SCAN_ITERATIONS,
     heading_search: bool = True,
     accept: float | None = None,
     visibility: bool = False,
