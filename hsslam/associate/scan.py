@@ -372,8 +372,8 @@ def _apart(
     c, s = math.cos(th), math.sin(th)
     rot = np.array([[c, s], [-s, c]])
     # Each scan's surface in the other's sensor frame (the stored sensor at the origin).
-    s_seg = _segments(stored.q, sig_scan.angle_increment)
-    o_seg = _segments(w @ rot.T, obs_scan.angle_increment)
+    s_seg = _segments(stored.q, sig_scan.angle_increment, stored.full)
+    o_seg = _segments(w @ rot.T, obs_scan.angle_increment, _full_turn(obs_scan))
     to_obs = (s_seg[0] - d[:2]) @ rot.T, (s_seg[1] - d[:2]) @ rot.T
     to_stored = o_seg[0] @ rot + d[:2], o_seg[1] @ rot + d[:2]
     free_s, _ = _free_conflicts(sig_scan, stored.ranges, stored.hit, to_stored, sigma_range)
@@ -395,9 +395,9 @@ def _free_conflicts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Free-space misfits (metres) of the other scan's surface ``segments`` (ends ``(a, b)``
     in ``scan``'s sensor frame, :func:`_segments`), and which beams' rays cross it, for
-    sensors apart: a beam of ``scan``
-    (clipped ``ranges``) saw free space up to its return, or up to :data:`FREE_REACH` of the
-    range where it has none; where its ray crosses the other surface clearly before that
+    sensors apart: a beam of ``scan`` (clipped ``ranges``) saw free space up to its return,
+    or up to :data:`FREE_REACH` of the range where it has none; where its ray crosses the
+    other surface clearly before that
     (by :data:`REACH_MARGIN` and three range sigmas, over the sine of the incidence, so that
     a ray grazing its own wall's noisy twin does not count), as the rays of both neighbouring
     beams do (so not at the edge of an opening), it misfits by the free distance beyond the
@@ -411,7 +411,7 @@ def _free_conflicts(
     free = np.where(hit, ranges, FREE_REACH * scan.max_range)
     full = _full_turn(scan)
     # Only the beams within a segment's angular span can cross it: pair each segment with
-    # those (one beam beyond either end, for rounding), not with every beam.
+    # those (and a beam or two beyond its ends, for rounding), not with every beam.
     inc = scan.angle_increment
     start = np.arctan2(a[:, 1], a[:, 0])
     span = np.mod(np.arctan2(b[:, 1], b[:, 0]) - start + math.pi, TWO_PI) - math.pi
@@ -457,17 +457,19 @@ def _free_conflicts(
 SEGMENT_SPACINGS = 8.0
 
 
-def _segments(points: np.ndarray, increment: float) -> tuple[np.ndarray, np.ndarray]:
+def _segments(points: np.ndarray, increment: float, full: bool) -> tuple[np.ndarray, np.ndarray]:
     """The surface between consecutive returns ``points`` (beam order, their sensor frame),
     as segment ends ``(a, b)``: pairs closer than :data:`SEGMENT_SPACINGS` beam spacings at
-    the farther one's range plus :data:`REACH_MARGIN` (wrapping round: a full turn's last and
-    first returns are neighbours too)."""
+    the farther one's range plus :data:`REACH_MARGIN` (a ``full`` turn's last and first
+    returns are neighbours too)."""
     if points.shape[0] < 2:
         return np.zeros((0, 2)), np.zeros((0, 2))
     nxt = np.roll(points, -1, axis=0)
     gap = np.linalg.norm(nxt - points, axis=1)
     far = np.maximum(np.linalg.norm(points, axis=1), np.linalg.norm(nxt, axis=1))
     keep = gap < SEGMENT_SPACINGS * far * increment + REACH_MARGIN
+    if not full:
+        keep[-1] = False
     return points[keep], nxt[keep]
 
 
