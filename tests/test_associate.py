@@ -597,6 +597,35 @@ def test_stops_apart_at_a_plus_pass_when_what_one_stop_could_not_see_is_left_out
             assert got.p_value < 1e-9, (here, there, pose, got)
 
 
+def test_stops_far_apart_are_fitted_again_from_around_the_meet_point():
+    """Stops 6-8 m apart down the arms of a + crossing (2 m per axis stop precision): the fit
+    from the meet point settles on the mirror image of the offset, across the crossing, and
+    fails; started again around it (``APART_STARTS``) it finds the true offset and passes."""
+    import hsslam.associate.scan as scan_module
+
+    wide = math.hypot(0.25, math.sqrt(2) * 2.0)
+    rng = np.random.default_rng(13)
+    for pose in (
+        np.array([0.5, -6.0, 0.3]),
+        np.array([-7.0, 0.5, 1.0]),
+        np.array([0.0, 8.0, -1.0]),
+    ):
+        stored = stored_scan(WORLDS["plus"], rng)
+        scan = cast(WORLDS["plus"], pose, rng, 0.05)
+        kw = {"sigma_offset": wide, "visibility": True, "iterations": 30}
+        retried = scan_test(scan, pose[2], stored, 0.05, **kw)
+        assert retried.p_value > 1e-3  # (passes at gamma_s; 8 m off, the prior costs 8 of it)
+        np.testing.assert_allclose(retried.offset[:2], pose[:2], atol=0.05)
+        saved = scan_module.APART_RETRY
+        try:
+            scan_module.APART_RETRY = 0.0  # (no second start)
+            once = scan_test(scan, pose[2], stored, 0.05, **kw)
+        finally:
+            scan_module.APART_RETRY = saved
+        assert once.p_value < 1e-9
+        assert np.linalg.norm(np.asarray(once.offset[:2]) - pose[:2]) > 5.0
+
+
 def _crossings_by_brute_force(scan, ranges, hit, a, b, sigma):
     """Every beam against every segment (the reference for ``_free_conflicts``)."""
     from hsslam.associate.scan import FREE_REACH, REACH_MARGIN

@@ -71,7 +71,7 @@ from __future__ import annotations
 import functools
 import math
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,6 +87,14 @@ from hsslam.robot.records import Scan
 #: 2 m stop jitter and 10 % clutter, true revisits of the varied world failed 19 of 60 with 6
 #: rounds, 10 with 15, 5 with 30); a test that converges stops early all the same.
 APART_ITERATIONS = 30
+#: The test for stops apart starts its fit again from these offsets (in offset-prior sigmas,
+#: node frame) when the fit from the meet point gives a p below ``APART_RETRY``: at 2 m stop
+#: jitter and 10 % clutter the fits of the 5 of 60 true revisits that still failed with 30
+#: rounds had settled 2-5 m from the true offsets of 4-8 m.
+APART_STARTS = tuple(
+    (r * math.cos(a), r * math.sin(a)) for r in (1.0, 2.0) for a in np.arange(8) * math.pi / 4
+)
+APART_RETRY = 1e-3
 #: Gauss-Newton rounds at most of the test otherwise.
 SCAN_ITERATIONS = 6
 #: Default prior standard deviation (metres) of the offset between two stops at one place:
@@ -353,6 +361,33 @@ def _colocated_conflicts(
         ranges, hit, scan.angle_min, scan.angle_increment, _full_turn(scan), angles
     )
     return FREE_REACH * scan.max_range - r[blocked]
+
+
+def _gauss_newton(
+    residuals: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    verdict: Callable[[np.ndarray, np.ndarray], ScanTest],
+    d: np.ndarray,
+    prior_info: np.ndarray,
+    drop: float,
+    iterations: int,
+    accept: float | None,
+) -> ScanTest:
+    """The scan test's fit from offset ``d`` (see :func:`scan_test`): Gauss-Newton on the
+    trimmed residuals plus the prior, re-associating each round."""
+    for _ in range(max(1, iterations)):
+        z, jac = residuals(d)
+        if accept is not None:
+            early = verdict(z, d)
+            if early.p_value > accept:
+                return early
+        keep = np.argsort(z * z, kind="stable")[: z.size - math.floor(drop * z.size)]
+        jk = jac[keep]
+        step = np.linalg.solve(jk.T @ jk + prior_info, -(jk.T @ z[keep]) - prior_info @ d)
+        d = d + step
+        if max(abs(step[0]), abs(step[1])) < CONVERGED_M and abs(step[2]) < CONVERGED_RAD:
+            break  # converged: the association is settled, later rounds change nothing
+    z, _ = residuals(d)
+    return verdict(z, d)
 
 
 def _apart(
@@ -698,21 +733,19 @@ def scan_test(
         p = chi2_sf(stat / scale, dof)
         return ScanTest(p, stat, n, kept, (float(d[0]), float(d[1]), float(d[2])))
 
-    for _ in range(max(1, iterations)):
-        z, jac = residuals(d)
-        if accept is not None:
-            early = verdict(z, d)
-            if early.p_value > accept:
-                return early
-        keep = np.argsort(z * z, kind="stable")[: z.size - math.floor(drop * z.size)]
-        jk = jac[keep]
-        # Gauss-Newton on the trimmed residuals plus the prior, from the current offset.
-        step = np.linalg.solve(jk.T @ jk + prior_info, -(jk.T @ z[keep]) - prior_info @ d)
-        d = d + step
-        if max(abs(step[0]), abs(step[1])) < CONVERGED_M and abs(step[2]) < CONVERGED_RAD:
-            break  # converged: the association is settled, later rounds change nothing
-    z, _ = residuals(d)
-    return verdict(z, d)
+    def fit(d: np.ndarray) -> ScanTest:
+        return _gauss_newton(residuals, verdict, d, prior_info, drop, iterations, accept)
+
+    best = fit(d)
+    if visibility and best.p_value < APART_RETRY:
+        # Stops metres apart: nearest-point association from the meet point can settle in a
+        # wrong minimum; start again around it and keep the least misfit (prior included).
+        for dx, dy in APART_STARTS:
+            start = np.array([d[0] + dx * sigma_offset, d[1] + dy * sigma_offset, d[2]])
+            other = fit(start)
+            if other.statistic < best.statistic:
+                best = other
+    return best
 
 
 #: Harmonics of a full scan's range profile kept by :func:`scan_descriptor`.
