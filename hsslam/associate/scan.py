@@ -87,10 +87,10 @@ from hsslam.robot.records import Scan
 #: 2 m stop jitter and 10 % clutter, true revisits of the varied world failed 19 of 60 with 6
 #: rounds, 10 with 15, 5 with 30); a test that converges stops early all the same.
 APART_ITERATIONS = 30
-#: The test for stops apart starts its fit again from these offsets (in offset-prior sigmas,
-#: node frame) when the fit from the meet point gives a p below ``APART_RETRY``: at 2 m stop
-#: jitter and 10 % clutter the fits of the 5 of 60 true revisits that still failed with 30
-#: rounds had settled 2-5 m from the true offsets of 4-8 m.
+#: The test for stops apart starts its fit again from the best fitting of these offsets (in
+#: offset-prior sigmas, node frame) when the fit from the meet point gives a p below
+#: ``APART_RETRY``: at 2 m stop jitter and 10 % clutter the fits of the 5 of 60 true revisits
+#: that still failed with 30 rounds had settled 2-5 m from the true offsets of 4-8 m.
 APART_STARTS = tuple(
     (r * math.cos(a), r * math.sin(a)) for r in (1.0, 2.0) for a in np.arange(8) * math.pi / 4
 )
@@ -739,12 +739,16 @@ def scan_test(
     best = fit(d)
     if visibility and best.p_value < APART_RETRY:
         # Stops metres apart: nearest-point association from the meet point can settle in a
-        # wrong minimum; start again around it and keep the least misfit (prior included).
-        for dx, dy in APART_STARTS:
-            start = np.array([d[0] + dx * sigma_offset, d[1] + dy * sigma_offset, d[2]])
-            other = fit(start)
-            if other.statistic < best.statistic:
-                best = other
+        # wrong minimum. Start again from the offset around it that fits best as it stands
+        # (one evaluation each), and keep the lesser misfit (prior included).
+        starts = [
+            np.array([d[0] + dx * sigma_offset, d[1] + dy * sigma_offset, d[2]])
+            for dx, dy in APART_STARTS
+        ]
+        misfit = [verdict(residuals(x)[0], x).statistic for x in starts]
+        other = fit(starts[int(np.argmin(misfit))])
+        if other.statistic < best.statistic:
+            best = other
     return best
 
 
