@@ -612,7 +612,7 @@ def test_stops_far_apart_are_fitted_again_from_around_the_meet_point():
     ):
         stored = stored_scan(WORLDS["plus"], rng)
         scan = cast(WORLDS["plus"], pose, rng, 0.05)
-        kw = {"sigma_offset": wide, "visibility": True, "iterations": 30}
+        kw = {"sigma_offset": wide, "visibility": True}
         retried = scan_test(scan, pose[2], stored, 0.05, **kw)
         assert retried.p_value > 1e-3  # (passes at gamma_s; 8 m off, the prior costs 8 of it)
         np.testing.assert_allclose(retried.offset[:2], pose[:2], atol=0.05)

@@ -141,11 +141,10 @@ def test_separation_targets_the_slot_one_hypothesis_knows_and_the_other_does_not
     assert sep.next_slot([a]) is None
 
 
-def test_separation_against_more_rivals_takes_the_nearest_disagreement_of_any():
-    """A chain 0 - 1 - 2 - 3, the robot back at closed node 1; the best has explored node 0's
-    slot 1 and node 3's slot 1. The runner-up has not explored node 3's (20 m away), the third
-    hypothesis not node 0's (10 m away). Against the runner-up alone the plan heads for node 3;
-    against two rivals, for node 0, the nearest disagreement with any of them."""
+def _chain_hypotheses() -> tuple[MapHypothesis, MapHypothesis, MapHypothesis]:
+    """A chain 0 - 1 - 2 - 3, the robot driven to 3 and back to closed node 1: the best has
+    explored node 0's slot 1 and node 3's slot 1, the runner-up not node 3's, the third not
+    node 0's."""
 
     def chain(ends: tuple[bool, bool]) -> MapBelief:
         b = MapBelief()
@@ -160,9 +159,18 @@ def test_separation_against_more_rivals_takes_the_nearest_disagreement_of_any():
         return b
 
     visits = [(0, (0, 1)), (1, (0, 1)), (2, (0, 1)), (3, (0, 1)), (2, (0, 1)), (1, (0, 1))]
-    best = _hypothesis(chain((True, True)), visits)
-    runner_up = _hypothesis(chain((True, False)), visits)
-    third = _hypothesis(chain((False, True)), visits)
+    return tuple(
+        _hypothesis(chain(ends), visits) for ends in ((True, True), (True, False), (False, True))
+    )
+
+
+def test_separation_against_more_rivals_takes_the_nearest_disagreement_of_any():
+    """A chain 0 - 1 - 2 - 3, the robot back at closed node 1; the best has explored node 0's
+    slot 1 and node 3's slot 1. The runner-up has not explored node 3's (20 m away), the third
+    hypothesis not node 0's (10 m away). Against the runner-up alone the plan heads for node 3;
+    against two rivals, for node 0, the nearest disagreement with any of them."""
+
+    best, runner_up, third = _chain_hypotheses()
     assert disagreements(best, runner_up) == [(3, 1)]
     assert disagreements(best, third) == [(0, 1)]
     one, two = Separation(True), Separation(True, rivals=2)
@@ -178,23 +186,8 @@ def test_separation_against_the_oldest_departure_drives_where_that_rival_disagre
     the oldest departure the plan heads for node 0, where the third disagrees, though the
     runner-up is likelier; against the runner-up, for node 3."""
 
-    def chain(ends: tuple[bool, bool]) -> MapBelief:
-        b = MapBelief()
-        for _ in range(4):
-            b.add_node([-1.0, 1.0], "meet")
-        b.link(0, 0, 1, 0, 10.0)
-        b.link(1, 1, 2, 0, 10.0)
-        b.link(2, 1, 3, 0, 10.0)
-        for node, explored in zip((0, 3), ends, strict=True):
-            if explored:
-                b.link(node, 1, b.add_node([0.0], "boundary"), 0, 10.0)
-        return b
-
-    visits = [(0, (0, 1)), (1, (0, 1)), (2, (0, 1)), (3, (0, 1)), (2, (0, 1)), (1, (0, 1))]
     shared = [Arrival(k, False, "new", k) for k in range(4)]
-    best = _hypothesis(chain((True, True)), visits)
-    runner_up = _hypothesis(chain((True, False)), visits)
-    third = _hypothesis(chain((False, True)), visits)
+    best, runner_up, third = _chain_hypotheses()
     best.arrivals = list(shared)
     runner_up.arrivals = [*shared[:2], *(Arrival(k, False, "match", 0) for k in (2, 3))]
     third.arrivals = [shared[0], *(Arrival(k, False, "match", 0) for k in (1, 2, 3))]

@@ -40,12 +40,7 @@ from hsslam.associate.deterministic import alignments_per_candidate, misread_ali
 from hsslam.associate.novelty import FAR_D2
 from hsslam.associate.odometry import OdometryTest
 from hsslam.associate.records import AssociationError, Candidate, Decision, Hypothesis
-from hsslam.associate.scan import (
-    APART_ITERATIONS,
-    SCAN_ITERATIONS,
-    SCAN_SIGMA_OFFSET,
-    scan_probability,
-)
+from hsslam.associate.scan import SCAN_SIGMA_OFFSET, scan_probability
 from hsslam.robot.records import Observation, Scan
 
 
@@ -252,7 +247,6 @@ def mlda(
             sigma_heading=sigma_heading,
             outliers=scan_outliers,
             visibility=scan_visibility,
-            iterations=APART_ITERATIONS if scan_visibility else SCAN_ITERATIONS,
         )
         if scan_cache is not None:
             scan_cache.put(obs.scan, key, p)

@@ -350,16 +350,14 @@ def _blocked(
 
 
 def _colocated_conflicts(
-    scan: Scan, ranges: np.ndarray, hit: np.ndarray, angles: np.ndarray
+    scan: Scan, ranges: np.ndarray, hit: np.ndarray, full: bool, angles: np.ndarray
 ) -> np.ndarray:
     """Free-space misfits (metres) of the other scan's no-return beams at ``angles`` (in
     ``scan``'s frame), the sensors together: where ``scan`` has a clear return on the beam
     and both neighbours. Returns in the last ``1 - FREE_REACH`` of the range are mostly
     grazing ones, whose range a small offset changes by metres: only a clear return
     conflicts with free space."""
-    blocked, r = _blocked(
-        ranges, hit, scan.angle_min, scan.angle_increment, _full_turn(scan), angles
-    )
+    blocked, r = _blocked(ranges, hit, scan.angle_min, scan.angle_increment, full, angles)
     return FREE_REACH * scan.max_range - r[blocked]
 
 
@@ -400,15 +398,16 @@ def _apart(
     orr: np.ndarray,
     o_hit: np.ndarray,
     sigma_range: float,
+    s_seg: tuple[np.ndarray, np.ndarray],
+    o_seg: tuple[np.ndarray, np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray]:
     """For stops apart (module docstring, "Stops apart"): of the arrival returns ``w`` (node
     frame axes, the arrival sensor at ``d[:2]`` with heading ``th``), those kept, and the
-    free-space misfits of both scans."""
+    free-space misfits of both scans, whose surfaces are ``s_seg`` and ``o_seg`` (each in
+    its own sensor frame, :func:`_segments`)."""
     c, s = math.cos(th), math.sin(th)
     rot = np.array([[c, s], [-s, c]])
     # Each scan's surface in the other's sensor frame (the stored sensor at the origin).
-    s_seg = _segments(stored.q, sig_scan.angle_increment, stored.full)
-    o_seg = _segments(w @ rot.T, obs_scan.angle_increment, _full_turn(obs_scan))
     to_obs = (s_seg[0] - d[:2]) @ rot.T, (s_seg[1] - d[:2]) @ rot.T
     to_stored = o_seg[0] @ rot + d[:2], o_seg[1] @ rot + d[:2]
     free_s, _ = _free_conflicts(sig_scan, stored.ranges, stored.hit, to_stored, sigma_range)
@@ -432,11 +431,10 @@ def _free_conflicts(
     in ``scan``'s sensor frame, :func:`_segments`), and which beams' rays cross it, for
     sensors apart: a beam of ``scan`` (clipped ``ranges``) saw free space up to its return,
     or up to :data:`FREE_REACH` of the range where it has none; where its ray crosses the
-    other surface clearly before that
-    (by :data:`REACH_MARGIN` and three range sigmas, over the sine of the incidence, so that
-    a ray grazing its own wall's noisy twin does not count), as the rays of both neighbouring
-    beams do (so not at the edge of an opening), it misfits by the free distance beyond the
-    crossing. With the sensors together, and no-return beams only, it is the test of
+    other surface clearly before that (by :data:`REACH_MARGIN` and three range sigmas, over
+    the sine of the incidence, so that a ray grazing its own wall's noisy twin does not
+    count), as the rays of both neighbouring beams do (so not at the edge of an opening), it
+    misfits by the free distance beyond the crossing. With the sensors together, and no-return beams only, it is the test of
     co-located beams (a clear return of the other scan on the beam and its neighbours)."""
     m = hit.size
     a, b = segments
@@ -618,7 +616,7 @@ def scan_test(
     sigma_heading: float = 0.05,
     trim: float = SCAN_TRIM,
     outliers: float = 0.0,
-    iterations: int = SCAN_ITERATIONS,
+    iterations: int | None = None,
     heading_search: bool = True,
     accept: float | None = None,
     visibility: bool = False,
@@ -649,7 +647,8 @@ def scan_test(
         whose trimmed moments give the p-value.
     iterations
         Gauss-Newton rounds at most (each re-associates and re-trims); fewer once a round
-        moves the offset by less than ``CONVERGED_M`` and ``CONVERGED_RAD``.
+        moves the offset by less than ``CONVERGED_M`` and ``CONVERGED_RAD``. ``None``:
+        :data:`SCAN_ITERATIONS`, or :data:`APART_ITERATIONS` with ``visibility``.
     heading_search
         Start the fit from :func:`heading_start`'s offset (full-turn scans only) rather than
         from the hypothesised heading itself.
@@ -660,7 +659,8 @@ def scan_test(
         ``None``: every round.
     visibility
         Leave out the arrival returns that the stored sensor could not have seen: behind
-        the stored return on their bearing from it (see the module docstring, "Stops apart").
+        the stored return on their bearing from it, test free space along each sensor's
+        rays, and start a failing fit again (see the module docstring, "Stops apart").
 
     Returns
     -------
@@ -682,6 +682,9 @@ def scan_test(
     sigma_free = math.sqrt(2.0) * sigma_range
     floor2 = (FLOOR * sigma_range) ** 2
     prior_info = np.diag([sigma_offset**-2, sigma_offset**-2, sigma_heading**-2])
+    if visibility:  # (the surfaces do not move with the offset: once per test)
+        s_seg = _segments(q, sig_scan.angle_increment, s_full)
+        o_seg = _segments(p_robot, obs_scan.angle_increment, o_full)
     d = np.zeros(3)
     if heading_search and o_full and s_full:
         d[2] = heading_start(orr, oa, sr, sa, heading, sigma_heading)
@@ -692,7 +695,9 @@ def scan_test(
         c, s = math.cos(th), math.sin(th)
         w = p_robot @ np.array([[c, s], [-s, c]])  # rotated into the node frame
         if visibility:
-            w, free_apart = _apart(w, d, th, stored, sig_scan, obs_scan, orr, o_hit, sigma_range)
+            w, free_apart = _apart(
+                w, d, th, stored, sig_scan, obs_scan, orr, o_hit, sigma_range, s_seg, o_seg
+            )
         dist, nearest = tree.query(w + d[:2])
         n = surf.normals[nearest]
         rel = w + d[:2] - surf.anchors[nearest]
@@ -711,8 +716,8 @@ def scan_test(
         else:
             free = np.concatenate(
                 [
-                    _colocated_conflicts(sig_scan, sr, s_hit, o_miss_angles + th),
-                    _colocated_conflicts(obs_scan, orr, o_hit, s_miss_angles - th),
+                    _colocated_conflicts(sig_scan, sr, s_hit, s_full, o_miss_angles + th),
+                    _colocated_conflicts(obs_scan, orr, o_hit, o_full, s_miss_angles - th),
                 ]
             )
         free = free[free > 0.0]
@@ -732,6 +737,9 @@ def scan_test(
         scale, dof = var / (2.0 * mean), 2.0 * mean * mean / var
         p = chi2_sf(stat / scale, dof)
         return ScanTest(p, stat, n, kept, (float(d[0]), float(d[1]), float(d[2])))
+
+    if iterations is None:
+        iterations = APART_ITERATIONS if visibility else SCAN_ITERATIONS
 
     def fit(d: np.ndarray) -> ScanTest:
         return _gauss_newton(residuals, verdict, d, prior_info, drop, iterations, accept)

@@ -57,8 +57,6 @@ from hsslam.associate.novelty import (
 )
 from hsslam.associate.odometry import GraphOdometryTest
 from hsslam.associate.scan import (
-    APART_ITERATIONS,
-    SCAN_ITERATIONS,
     SCAN_SIGMA_OFFSET,
     clutter_outliers,
     profile_distances,
@@ -565,7 +563,6 @@ class Association:
                 sigma_offset=self.sigma_offset,
                 outliers=self.scan_outliers,
                 visibility=self.scan_visibility,
-                iterations=APART_ITERATIONS if self.scan_visibility else SCAN_ITERATIONS,
                 accept=accept,
             )
             early = accept is not None and p > accept
